@@ -1,0 +1,262 @@
+//! Batched K-means over many small 2-D point sets (one set per grid cell).
+//!
+//! Each cell is clustered for every K in `1..=max_k` with k-means++ seeding and Lloyd
+//! iterations, keeping the best of `n_init` restarts. Cells are independent, so they run in
+//! parallel; each cell draws from its own generator seeded by the caller, so the result does
+//! not depend on thread scheduling or on which other cells are in the batch.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+
+/// Settings shared by every cell of a batch.
+#[derive(Clone, Copy, Debug)]
+pub struct KMeansParams {
+    /// Largest number of clusters tried (K = 1..=max_k).
+    pub max_k: usize,
+    /// Restarts per K (K >= 2); the restart with the lowest WSS is kept.
+    pub n_init: usize,
+    /// Lloyd iterations per restart, at most.
+    pub max_iter: usize,
+}
+
+/// The clusterings of one cell for every K.
+///
+/// Index `k - 1` holds the clustering with `k` clusters; per-cluster slices have `max_k`
+/// entries of which the first `k` are used. Clusters are ordered by decreasing size.
+#[derive(Clone, Debug)]
+pub struct CellClustering {
+    /// Within-cluster sum of squares per K; NaN where K exceeds the number of points.
+    pub wss: Vec<f64>,
+    /// Cluster centres, `max_k * max_k` points: `[k - 1][j]`.
+    pub centers: Vec<[f64; 2]>,
+    /// Members per cluster, `max_k * max_k`.
+    pub counts: Vec<i64>,
+    /// Mean norm of the members' vectors per cluster, `max_k * max_k`.
+    pub mean_norm: Vec<f64>,
+}
+
+fn sq_dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    let dx = a[0] - b[0];
+    let dy = a[1] - b[1];
+    dx * dx + dy * dy
+}
+
+/// Index and squared distance of the centre nearest to `p`.
+fn nearest(p: [f64; 2], centers: &[[f64; 2]]) -> (usize, f64) {
+    let mut best = (0, f64::INFINITY);
+    for (j, &c) in centers.iter().enumerate() {
+        let d = sq_dist(p, c);
+        if d < best.1 {
+            best = (j, d);
+        }
+    }
+    best
+}
+
+/// k-means++ seeding: the first centre uniformly, each next one with probability
+/// proportional to the squared distance to the nearest centre chosen so far.
+fn kmeanspp(points: &[[f64; 2]], k: usize, rng: &mut Pcg64Mcg) -> Vec<[f64; 2]> {
+    let n = points.len();
+    let mut centers = Vec::with_capacity(k);
+    centers.push(points[rng.random_range(0..n)]);
+    let mut d2: Vec<f64> = points.iter().map(|&p| sq_dist(p, centers[0])).collect();
+    while centers.len() < k {
+        let total: f64 = d2.iter().sum();
+        let idx = if total > 0.0 {
+            let mut r = rng.random::<f64>() * total;
+            let mut chosen = n - 1;
+            for (i, &d) in d2.iter().enumerate() {
+                if r < d {
+                    chosen = i;
+                    break;
+                }
+                r -= d;
+            }
+            chosen
+        } else {
+            // All points coincide with chosen centres: any point is as good as another.
+            rng.random_range(0..n)
+        };
+        let c = points[idx];
+        centers.push(c);
+        for (d, &p) in d2.iter_mut().zip(points) {
+            *d = d.min(sq_dist(p, c));
+        }
+    }
+    centers
+}
+
+/// One Lloyd run from `centers`; returns (wss, centers, labels).
+fn lloyd(
+    points: &[[f64; 2]],
+    mut centers: Vec<[f64; 2]>,
+    max_iter: usize,
+) -> (f64, Vec<[f64; 2]>, Vec<usize>) {
+    let k = centers.len();
+    let mut labels = vec![usize::MAX; points.len()];
+    for _ in 0..max_iter.max(1) {
+        let mut changed = false;
+        for (label, &p) in labels.iter_mut().zip(points) {
+            let (j, _) = nearest(p, &centers);
+            if *label != j {
+                *label = j;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        let mut sums = vec![[0.0f64; 2]; k];
+        let mut counts = vec![0usize; k];
+        for (&j, &p) in labels.iter().zip(points) {
+            sums[j][0] += p[0];
+            sums[j][1] += p[1];
+            counts[j] += 1;
+        }
+        for j in 0..k {
+            if counts[j] > 0 {
+                centers[j] = [sums[j][0] / counts[j] as f64, sums[j][1] / counts[j] as f64];
+            } else {
+                // Empty cluster: move it onto the point worst served by its centre.
+                let far = labels
+                    .iter()
+                    .zip(points)
+                    .map(|(&l, &p)| sq_dist(p, centers[l]))
+                    .enumerate()
+                    .fold(
+                        (0, -1.0),
+                        |best, (i, d)| if d > best.1 { (i, d) } else { best },
+                    );
+                centers[j] = points[far.0];
+                labels[far.0] = j;
+            }
+        }
+    }
+    // Final assignment against the final centres, so wss and labels agree.
+    let mut wss = 0.0;
+    for (label, &p) in labels.iter_mut().zip(points) {
+        let (j, d) = nearest(p, &centers);
+        *label = j;
+        wss += d;
+    }
+    (wss, centers, labels)
+}
+
+/// Cluster one cell's points for every K in `1..=max_k`.
+pub fn cluster_cell(points: &[[f64; 2]], params: KMeansParams, seed: u64) -> CellClustering {
+    let mk = params.max_k;
+    let mut out = CellClustering {
+        wss: vec![f64::NAN; mk],
+        centers: vec![[f64::NAN; 2]; mk * mk],
+        counts: vec![0; mk * mk],
+        mean_norm: vec![f64::NAN; mk * mk],
+    };
+    let n = points.len();
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    for k in 1..=mk.min(n) {
+        let (wss, centers, labels) = if k == 1 {
+            let mean = points
+                .iter()
+                .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+            let c = [mean[0] / n as f64, mean[1] / n as f64];
+            let wss = points.iter().map(|&p| sq_dist(p, c)).sum();
+            (wss, vec![c], vec![0; n])
+        } else {
+            let mut best: Option<(f64, Vec<[f64; 2]>, Vec<usize>)> = None;
+            for _ in 0..params.n_init.max(1) {
+                let init = kmeanspp(points, k, &mut rng);
+                let run = lloyd(points, init, params.max_iter);
+                if best.as_ref().is_none_or(|b| run.0 < b.0) {
+                    best = Some(run);
+                }
+            }
+            best.expect("n_init >= 1")
+        };
+        let mut counts = vec![0i64; k];
+        let mut norms = vec![0.0f64; k];
+        for (&j, &p) in labels.iter().zip(points) {
+            counts[j] += 1;
+            norms[j] += p[0].hypot(p[1]);
+        }
+        // Order clusters by size (largest first), ties by centre, for a canonical output.
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by(|&a, &b| {
+            counts[b]
+                .cmp(&counts[a])
+                .then(centers[a][0].total_cmp(&centers[b][0]))
+                .then(centers[a][1].total_cmp(&centers[b][1]))
+        });
+        out.wss[k - 1] = wss;
+        for (slot, &j) in order.iter().enumerate() {
+            let at = (k - 1) * mk + slot;
+            out.centers[at] = centers[j];
+            out.counts[at] = counts[j];
+            out.mean_norm[at] = if counts[j] > 0 {
+                norms[j] / counts[j] as f64
+            } else {
+                f64::NAN
+            };
+        }
+    }
+    out
+}
+
+/// Cluster every cell of a batch in parallel. `offsets` has one entry more than `seeds`;
+/// cell `c` owns `points[offsets[c]..offsets[c + 1]]`.
+pub fn cluster_cells(
+    points: &[[f64; 2]],
+    offsets: &[usize],
+    seeds: &[u64],
+    params: KMeansParams,
+) -> Vec<CellClustering> {
+    (0..seeds.len())
+        .into_par_iter()
+        .map(|c| cluster_cell(&points[offsets[c]..offsets[c + 1]], params, seeds[c]))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PARAMS: KMeansParams = KMeansParams {
+        max_k: 3,
+        n_init: 3,
+        max_iter: 100,
+    };
+
+    #[test]
+    fn two_separated_blobs_split_at_k2() {
+        let mut pts = Vec::new();
+        for i in 0..20 {
+            let e = (i as f64) * 0.001;
+            pts.push([1.0 + e, 0.0]);
+            pts.push([-1.0 - e, 0.0]);
+        }
+        let r = cluster_cell(&pts, PARAMS, 7);
+        assert!(r.wss[0] > 30.0);
+        assert!(r.wss[1] < 1e-2);
+        assert_eq!(r.counts[3], 20);
+        assert_eq!(r.counts[4], 20);
+    }
+
+    #[test]
+    fn k_above_n_is_nan() {
+        let pts = [[0.0, 1.0], [1.0, 0.0]];
+        let r = cluster_cell(&pts, PARAMS, 1);
+        assert!(r.wss[1].abs() < 1e-12);
+        assert!(r.wss[2].is_nan());
+    }
+
+    #[test]
+    fn same_seed_same_result() {
+        let pts: Vec<[f64; 2]> = (0..50)
+            .map(|i| [((i * 37) % 11) as f64, ((i * 17) % 7) as f64])
+            .collect();
+        let a = cluster_cell(&pts, PARAMS, 42);
+        let b = cluster_cell(&pts, PARAMS, 42);
+        assert_eq!(a.wss, b.wss);
+        assert_eq!(a.counts, b.counts);
+    }
+}
