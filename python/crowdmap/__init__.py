@@ -1,0 +1,26 @@
+"""crowdmap: robots that navigate crowds by treating the people around them as a sensor.
+
+The pipeline: pedestrian `Tracks` -> observations ``(N, 4)`` [x, y, l, theta]
+(`observations_from_tracks`) -> `CrowdMapper` -> `FlowMap` (saved, plotted, scored with
+`crowdmap.metrics`).
+"""
+
+from crowdmap.errors import InputError
+from crowdmap.flowmap import FlowMap
+from crowdmap.grid import Grid
+from crowdmap.mapper import CrowdMapper
+from crowdmap.observations import local_view, observations_from_tracks
+from crowdmap.tracks import Tracks
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CrowdMapper",
+    "FlowMap",
+    "Grid",
+    "InputError",
+    "Tracks",
+    "__version__",
+    "local_view",
+    "observations_from_tracks",
+]

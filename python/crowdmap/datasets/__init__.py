@@ -1,0 +1,50 @@
+"""Readers for recorded crowds. Each returns `crowdmap.tracks.Tracks`."""
+
+from __future__ import annotations
+
+from os import PathLike
+from pathlib import Path
+
+from crowdmap.datasets.fidxy import read_fidxy
+from crowdmap.datasets.obsmat import read_obsmat
+from crowdmap.errors import InputError, file_error
+from crowdmap.tracks import Tracks
+
+#: Formats `read_tracks` understands.
+FORMATS = ("obsmat", "fidxy")
+
+__all__ = ["FORMATS", "read_fidxy", "read_obsmat", "read_tracks"]
+
+
+def read_tracks(
+    path: str | PathLike[str], format: str = "obsmat", frame_rate: float | None = None
+) -> Tracks:
+    """Read a recording in one of `FORMATS`.
+
+    Parameters
+    ----------
+    path
+        The file (for ``obsmat``, also a folder holding ``obsmat.txt``).
+    format
+        ``"obsmat"`` (ETH/UCY 8 columns) or ``"fidxy"`` (``frame id x y``).
+    frame_rate
+        Frame numbers per second, Hz. Optional for ``obsmat`` (default 25), required for
+        ``fidxy``.
+
+    Raises
+    ------
+    InputError
+        For an unknown format, a missing file, a missing frame rate or malformed data.
+    """
+    p = Path(path)
+    if format not in FORMATS:
+        raise InputError(f"format: expected one of {', '.join(FORMATS)}, got {format!r}")
+    if not p.exists():
+        raise file_error(p, None, "no such file or folder")
+    if format == "obsmat":
+        return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
+    if frame_rate is None:
+        raise InputError(
+            f"{p}: the fidxy format has no fixed time step; give the frame rate (Hz) explicitly"
+        )
+    return read_fidxy(p, frame_rate)

@@ -1,0 +1,107 @@
+"""Whitespace-separated numeric tables with line-accurate errors (internal)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from crowdmap.errors import file_error
+from crowdmap.tracks import Tracks
+
+# A pedestrian's median walking speed above this means the units or frame rate are wrong.
+MAX_MEDIAN_SPEED = 3.0  # m/s
+
+
+def read_table(path: Path, ncols: int, what: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Parse `path` as rows of exactly `ncols` finite numbers.
+
+    Blank lines and lines starting with ``#`` are skipped.
+
+    Returns
+    -------
+    values : ndarray, shape (N, ncols)
+    lines : ndarray of int64, shape (N,)
+        1-based line number of each row, for error messages.
+
+    Raises
+    ------
+    InputError
+        ``path:line: ...`` for a row with the wrong column count or a non-finite or
+        non-numeric value, or ``path: ...`` for a file with no rows.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise file_error(path, None, f"expected a text file ({what})") from None
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        fields = line.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        if len(fields) != ncols:
+            raise file_error(path, number, f"expected {ncols} columns ({what}), got {len(fields)}")
+        try:
+            values = [float(f) for f in fields]
+        except ValueError:
+            raise file_error(path, number, f"expected numbers ({what}), got {line.strip()!r}") from None
+        if not all(np.isfinite(values)):
+            raise file_error(path, number, f"expected finite numbers, got {line.strip()!r}")
+        rows.append(values)
+        lines.append(number)
+    if not rows:
+        raise file_error(path, None, f"no data rows (expected {what})")
+    return np.asarray(rows, dtype=np.float64), np.asarray(lines, dtype=np.int64)
+
+
+def tracks_from_rows(
+    path: Path,
+    frames: NDArray[np.float64],
+    ids: NDArray[np.float64],
+    xy: NDArray[np.float64],
+    lines: NDArray[np.int64],
+    frame_rate: float,
+) -> Tracks:
+    """Check ids and frame order row by row, convert frames to seconds and sort.
+
+    Time is ``(frame - first frame of the file) / frame_rate``. Within one pedestrian the
+    frames must strictly increase in file order.
+    """
+    if np.any(ids != np.round(ids)):
+        bad = int(np.flatnonzero(ids != np.round(ids))[0])
+        raise file_error(path, int(lines[bad]), f"expected an integer pedestrian id, got {ids[bad]}")
+    pid = ids.astype(np.int64)
+    order = np.lexsort((np.arange(pid.size), pid))  # by id, then file order
+    same = pid[order][1:] == pid[order][:-1]
+    back = same & (frames[order][1:] <= frames[order][:-1])
+    if np.any(back):
+        at = order[1:][np.flatnonzero(back)[0]]
+        raise file_error(
+            path,
+            int(lines[at]),
+            f"time goes backwards or repeats for pedestrian {pid[at]} "
+            f"(frame {frames[at]:g} after a frame >= it); expected increasing frames per track",
+        )
+    t = (frames - frames.min()) / frame_rate
+    tracks = Tracks(pid[order], t[order], xy[order], source=str(path))
+    _check_speed(path, tracks, frame_rate)
+    return tracks
+
+
+def _check_speed(path: Path, tracks: Tracks, frame_rate: float) -> None:
+    """Reject data whose median pedestrian speed is implausible (wrong units or frame rate)."""
+    same = tracks.id[1:] == tracks.id[:-1]
+    if not np.any(same):
+        return
+    step = np.hypot(*np.diff(tracks.xy, axis=0)[same].T) / np.diff(tracks.t)[same]
+    median = float(np.median(step))
+    if median > MAX_MEDIAN_SPEED:
+        raise file_error(
+            path,
+            None,
+            f"median pedestrian speed is {median:.2f} m/s at a frame rate of {frame_rate:g} Hz; "
+            f"expected positions in metres and a frame rate that makes it below "
+            f"{MAX_MEDIAN_SPEED:g} m/s",
+        )

@@ -1,0 +1,100 @@
+"""The regular grid every crowdmap layer lives on.
+
+Cell (row, col) covers x in [x0 + col * res, x0 + (col + 1) * res) and y in
+[y0 + row * res, y0 + (row + 1) * res), where (x0, y0) = `origin` is the world position of
+the lower-left corner of cell (0, 0). Rows grow northwards (+y), columns eastwards (+x).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from crowdmap._validation import as_array, positive
+from crowdmap.errors import InputError
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A regular 2-D grid.
+
+    Parameters
+    ----------
+    origin
+        World (x, y) of the lower-left corner of cell (0, 0), metres.
+    resolution
+        Cell side, metres.
+    shape
+        (rows, cols).
+    """
+
+    origin: tuple[float, float]
+    resolution: float
+    shape: tuple[int, int]
+
+    def __post_init__(self) -> None:
+        origin = as_array(self.origin, "origin")
+        if origin.shape != (2,):
+            raise InputError(f"origin: expected (x, y), got shape {origin.shape}")
+        object.__setattr__(self, "origin", (float(origin[0]), float(origin[1])))
+        object.__setattr__(self, "resolution", positive(self.resolution, "resolution"))
+        rows, cols = (int(v) for v in self.shape)
+        if rows < 1 or cols < 1:
+            raise InputError(f"shape: expected (rows, cols) >= 1, got {tuple(self.shape)}")
+        object.__setattr__(self, "shape", (rows, cols))
+
+    @classmethod
+    def from_extent(
+        cls, extent: tuple[float, float, float, float], resolution: float
+    ) -> Grid:
+        """The grid of `resolution` whose cells cover `extent` = (x_min, y_min, x_max, y_max)."""
+        x_min, y_min, x_max, y_max = (float(v) for v in extent)
+        if not (x_max > x_min and y_max > y_min):
+            raise InputError(
+                f"extent: expected (x_min, y_min, x_max, y_max) with max > min, got {extent}"
+            )
+        res = positive(resolution, "resolution")
+        cols = max(1, math.ceil((x_max - x_min) / res - 1e-9))
+        rows = max(1, math.ceil((y_max - y_min) / res - 1e-9))
+        return cls((x_min, y_min), res, (rows, cols))
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, y_min, x_max, y_max) covered by the grid, metres."""
+        x0, y0 = self.origin
+        rows, cols = self.shape
+        return (x0, y0, x0 + cols * self.resolution, y0 + rows * self.resolution)
+
+    def cell_of(self, xy: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+        """Cells containing world points.
+
+        Parameters
+        ----------
+        xy
+            Points, shape (N, 2), metres.
+
+        Returns
+        -------
+        rows, cols : ndarray of int64, shape (N,)
+            Cell indices (meaningful only where `inside`).
+        inside : ndarray of bool, shape (N,)
+            Whether the point lies on the grid.
+        """
+        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        col = np.floor((p[:, 0] - self.origin[0]) / self.resolution)
+        row = np.floor((p[:, 1] - self.origin[1]) / self.resolution)
+        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        row = np.where(inside, row, 0).astype(np.int64)
+        col = np.where(inside, col, 0).astype(np.int64)
+        return row, col, inside
+
+    def cell_centers(self) -> NDArray[np.float64]:
+        """World (x, y) of every cell centre, shape (rows, cols, 2), metres."""
+        rows, cols = self.shape
+        xs = self.origin[0] + (np.arange(cols) + 0.5) * self.resolution
+        ys = self.origin[1] + (np.arange(rows) + 0.5) * self.resolution
+        gx, gy = np.meshgrid(xs, ys)
+        return np.stack((gx, gy), axis=-1)

@@ -1,0 +1,438 @@
+"""CrowdMapper: fuse pedestrian observations online into a crowd-flow map.
+
+Observations [x, y, l, theta] are binned into grid cells by their start position. Each
+cell keeps a bounded random sample of its movements as velocity vectors
+v = (l cos theta, l sin theta) / dt (m/s) and, when asked for a map, clusters the sample
+with K-means for K = 1..max_clusters and picks K with an elbow rule (the paper's
+CrowdMapper). Only cells that received observations since the last `flow_map` call are
+clustered again, all in one call into the Rust core.
+
+Deviations from the paper, and why:
+
+- Clustering runs on velocity vectors, not on raw (l, theta) pairs: raw angles are
+  discontinuous at ±pi, so one flow heading west would split into two clusters at +pi
+  and -pi, and mixing metres with radians makes the distance arbitrary.
+- The default elbow rule (``selection="mean"``) compares the *mean* within-cluster sum of
+  squares per observation with `wss_threshold`, (m/s)². The paper's absolute WSS summed
+  over a cell (``selection="paper"``) grows with the number of observations, so busy cells
+  keep splitting until `max_clusters`; held-out scores for both rules are in the README.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from crowdmap import _core
+from crowdmap._validation import as_array, positive
+from crowdmap.errors import InputError
+from crowdmap.flowmap import FlowMap
+from crowdmap.geometry import wrap_angle
+from crowdmap.grid import Grid
+
+#: Elbow rules `CrowdMapper` accepts for ``selection``.
+SELECTIONS = ("mean", "paper", "bic")
+#: Direction models `CrowdMapper` accepts for ``directions``.
+DIRECTIONS = ("continuous", "8")
+
+# Variance floor for the BIC rule, (m/s)^2: keeps log(0) away from duplicated points.
+_BIC_VARIANCE_FLOOR = 1e-4
+
+
+@dataclass
+class _Cell:
+    """One cell's state: its bounded sample and its last clustering."""
+
+    priority: NDArray[np.uint64] = field(default_factory=lambda: np.empty(0, np.uint64))
+    velocity: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
+    count: int = 0
+    dirty: bool = True
+    modes: tuple[NDArray[np.float64], ...] | None = None  # angle, speed, weight, count
+
+
+class CrowdMapper:
+    """Build a `FlowMap` from pedestrian observations, online or in one batch.
+
+    Parameters
+    ----------
+    resolution
+        Cell side, metres.
+    extent
+        (x_min, y_min, x_max, y_max), metres. If given, the map covers exactly this
+        rectangle and observations starting outside it are counted in `n_outside_`. If None,
+        the map covers whatever it is fed (cells are stored sparsely on a grid anchored at
+        the world origin).
+    max_clusters
+        N_c, the largest number of flow modes per cell.
+    selection
+        Elbow rule choosing K: ``"mean"`` (default) stops at the first K whose mean
+        within-cluster sum of squares per observation is below `wss_threshold`;
+        ``"paper"`` applies the same test to the absolute sum (the paper's literal rule);
+        ``"bic"`` minimises the Bayesian information criterion of an isotropic Gaussian
+        mixture (ignores `wss_threshold` and `min_wss_drop`).
+    wss_threshold
+        Threshold of the elbow rule, (m/s)²; the paper's 0.5.
+    min_wss_drop
+        For ``"mean"`` and ``"paper"``: K is accepted only if its WSS is at least this
+        fraction below the WSS of K - 1 ("drops markedly"); otherwise K - 1 is kept.
+    directions
+        ``"continuous"`` keeps cluster mean directions; ``"8"`` snaps them to the paper's
+        eight compass directions (multiples of pi/4) and merges modes that coincide.
+    min_observations
+        Cells with fewer clustered observations get no modes.
+    min_speed
+        Observations slower than this, m/s, are counted in `n_slow_` and not clustered:
+        a standing person's displacement has no meaningful direction. 0 keeps all.
+    max_samples_per_cell
+        Bound on the sample each cell keeps (a uniform random sample of everything it was
+        fed, without replacement). Memory is at most 24 bytes × this per cell.
+    n_init
+        K-means restarts per K >= 2 (best WSS kept).
+    max_iter
+        Lloyd iterations per restart, at most.
+    dt
+        Window Δt of the observations, seconds: speed = l / dt.
+    seed
+        Seed of every random choice (sampling, k-means++ seeding). Same seed and same
+        observations in the same order give the same map, bit for bit, however they are
+        split into `partial_fit` chunks.
+
+    Attributes
+    ----------
+    n_observations_ : int
+        Observations fed so far (including outside and slow ones).
+    n_outside_ : int
+        Observations starting outside `extent`.
+    n_slow_ : int
+        Observations slower than `min_speed`.
+    sources_ : list of str
+        Data sources named in `partial_fit` calls.
+    """
+
+    def __init__(
+        self,
+        resolution: float = 1.0,
+        extent: tuple[float, float, float, float] | None = None,
+        max_clusters: int = 4,
+        selection: str = "mean",
+        wss_threshold: float = 0.5,
+        min_wss_drop: float = 0.3,
+        directions: str = "continuous",
+        min_observations: int = 3,
+        min_speed: float = 0.2,
+        max_samples_per_cell: int = 256,
+        n_init: int = 3,
+        max_iter: int = 100,
+        dt: float = 1.0,
+        seed: int = 0,
+    ) -> None:
+        self.resolution = positive(resolution, "resolution")
+        self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
+        self.extent = extent
+        self.max_clusters = _int_at_least(max_clusters, 1, "max_clusters")
+        if selection not in SELECTIONS:
+            raise InputError(f"selection: expected one of {', '.join(SELECTIONS)}, got {selection!r}")
+        self.selection = selection
+        self.wss_threshold = positive(wss_threshold, "wss_threshold")
+        if not 0.0 <= float(min_wss_drop) < 1.0:
+            raise InputError(f"min_wss_drop: expected a fraction in [0, 1), got {min_wss_drop!r}")
+        self.min_wss_drop = float(min_wss_drop)
+        if directions not in DIRECTIONS:
+            raise InputError(f"directions: expected 'continuous' or '8', got {directions!r}")
+        self.directions = directions
+        self.min_observations = _int_at_least(min_observations, 1, "min_observations")
+        if not (np.isfinite(min_speed) and min_speed >= 0):
+            raise InputError(f"min_speed: expected a speed >= 0 m/s, got {min_speed!r}")
+        self.min_speed = float(min_speed)
+        self.max_samples_per_cell = _int_at_least(
+            max_samples_per_cell, max(self.min_observations, self.max_clusters), "max_samples_per_cell"
+        )
+        self.n_init = _int_at_least(n_init, 1, "n_init")
+        self.max_iter = _int_at_least(max_iter, 1, "max_iter")
+        self.dt = positive(dt, "dt")
+        self.seed = _int_at_least(seed, 0, "seed")
+        self._reset()
+
+    def _reset(self) -> None:
+        self._cells: dict[tuple[int, int], _Cell] = {}
+        self.n_observations_ = 0
+        self.n_outside_ = 0
+        self.n_slow_ = 0
+        self.sources_: list[str] = []
+
+    # ---------------------------------------------------------------- feeding
+
+    def fit(self, observations: ArrayLike, source: str | None = None) -> CrowdMapper:
+        """Forget everything, then `partial_fit` all `observations` at once."""
+        self._reset()
+        return self.partial_fit(observations, source)
+
+    def partial_fit(self, observations: ArrayLike, source: str | None = None) -> CrowdMapper:
+        """Add observations to the map's cells.
+
+        Parameters
+        ----------
+        observations
+            Shape (N, 4): [x, y, l, theta], world frame, metres and radians.
+        source
+            Optional name of where they came from, recorded in the map's metadata.
+
+        Returns
+        -------
+        CrowdMapper
+            self.
+        """
+        obs = as_array(observations, "observations", ncols=4)
+        if np.any(obs[:, 2] < 0):
+            raise InputError("observations: column l (distance walked) must be >= 0")
+        if source is not None and source not in self.sources_:
+            self.sources_.append(source)
+        index = self.n_observations_ + np.arange(obs.shape[0], dtype=np.uint64)
+        self.n_observations_ += obs.shape[0]
+        priority = _splitmix64(index ^ _splitmix64(np.uint64(self.seed)))
+
+        slow = obs[:, 2] / self.dt < self.min_speed
+        self.n_slow_ += int(np.count_nonzero(slow))
+        rows, cols, inside = self._cell_index(obs[:, :2])
+        self.n_outside_ += int(np.count_nonzero(~inside & ~slow))
+        keep = inside & ~slow
+        obs, rows, cols, priority = obs[keep], rows[keep], cols[keep], priority[keep]
+        if obs.shape[0] == 0:
+            return self
+
+        speed = obs[:, 2] / self.dt
+        velocity = np.column_stack((speed * np.cos(obs[:, 3]), speed * np.sin(obs[:, 3])))
+        keys, inverse = np.unique(np.column_stack((rows, cols)), axis=0, return_inverse=True)
+        order = np.argsort(inverse.ravel(), kind="stable")
+        bounds = np.searchsorted(inverse.ravel()[order], np.arange(keys.shape[0] + 1))
+        cap = self.max_samples_per_cell
+        for c, (r, q) in enumerate(keys):
+            members = order[bounds[c] : bounds[c + 1]]
+            cell = self._cells.setdefault((int(r), int(q)), _Cell())
+            prio = np.concatenate((cell.priority, priority[members]))
+            vel = np.concatenate((cell.velocity, velocity[members]))
+            # Bottom-k sampling: the `cap` smallest priorities are a uniform sample without
+            # replacement, and the same whichever chunks the observations came in.
+            pick = np.argsort(prio, kind="stable")[:cap]
+            cell.priority, cell.velocity = prio[pick], vel[pick]
+            cell.count += members.size
+            cell.dirty = True
+        return self
+
+    def _cell_index(
+        self, xy: NDArray[np.float64]
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+        if self.grid is not None:
+            return self.grid.cell_of(xy)
+        rows = np.floor(xy[:, 1] / self.resolution).astype(np.int64)
+        cols = np.floor(xy[:, 0] / self.resolution).astype(np.int64)
+        return rows, cols, np.ones(xy.shape[0], dtype=bool)
+
+    # ---------------------------------------------------------------- the map
+
+    def flow_map(self) -> FlowMap:
+        """Cluster the cells that changed since the last call and return the whole map.
+
+        Returns
+        -------
+        FlowMap
+            On `extent`'s grid if given, else on the smallest grid covering every cell that
+            received an observation.
+
+        Raises
+        ------
+        InputError
+            If no observation has landed in any cell yet.
+        """
+        if not self._cells:
+            raise InputError(
+                f"no observations to map (fed {self.n_observations_}, "
+                f"{self.n_outside_} outside the extent, {self.n_slow_} slower than min_speed)"
+            )
+        self._cluster_dirty()
+        grid = self.grid or self._bounding_grid()
+        rows, cols = grid.shape
+        k = self.max_clusters
+        angle = np.full((rows, cols, k), np.nan)
+        speed = np.full((rows, cols, k), np.nan)
+        weight = np.full((rows, cols, k), np.nan)
+        count = np.zeros((rows, cols, k), dtype=np.int64)
+        cell_count = np.zeros((rows, cols), dtype=np.int64)
+        r0, c0 = self._grid_offset(grid)
+        for (r, c), cell in self._cells.items():
+            rr, cc = r - r0, c - c0
+            cell_count[rr, cc] = cell.count
+            if cell.modes is not None:
+                a, s, w, n = cell.modes
+                m = a.size
+                angle[rr, cc, :m], speed[rr, cc, :m], weight[rr, cc, :m], count[rr, cc, :m] = a, s, w, n
+        return FlowMap(grid, angle, speed, weight, count, cell_count, self._meta())
+
+    def _bounding_grid(self) -> Grid:
+        keys = np.array(list(self._cells), dtype=np.int64)
+        (r0, c0), (r1, c1) = keys.min(axis=0), keys.max(axis=0)
+        res = self.resolution
+        return Grid((c0 * res, r0 * res), res, (int(r1 - r0 + 1), int(c1 - c0 + 1)))
+
+    def _grid_offset(self, grid: Grid) -> tuple[int, int]:
+        """Index of `grid`'s cell (0, 0) among the mapper's cell keys."""
+        if self.grid is not None:
+            return 0, 0
+        return (
+            round(grid.origin[1] / self.resolution),
+            round(grid.origin[0] / self.resolution),
+        )
+
+    def _cluster_dirty(self) -> None:
+        dirty = [key for key, cell in self._cells.items() if cell.dirty]
+        for key in dirty:
+            cell = self._cells[key]
+            cell.dirty = False
+            cell.modes = None
+        busy = [key for key in dirty if self._cells[key].velocity.shape[0] >= self.min_observations]
+        if not busy:
+            return
+        samples = [self._cells[key].velocity for key in busy]
+        offsets = np.zeros(len(busy) + 1, dtype=np.int64)
+        offsets[1:] = np.cumsum([s.shape[0] for s in samples])
+        keys = np.array(busy, dtype=np.int64)
+        seeds = _cell_seeds(self.seed, keys)
+        wss, centers, counts, mean_speed = _core.kmeans_cells(
+            np.concatenate(samples), offsets, seeds, self.max_clusters, self.n_init, self.max_iter
+        )
+        n = np.diff(offsets)
+        chosen = select_k(wss, n, self.selection, self.wss_threshold, self.min_wss_drop)
+        for i, key in enumerate(busy):
+            k = chosen[i]
+            modes = _modes(centers[i, k - 1, :k], counts[i, k - 1, :k], mean_speed[i, k - 1, :k])
+            if self.directions == "8":
+                modes = _snap_to_eight(*modes)
+            self._cells[key].modes = modes
+
+    def _meta(self) -> dict[str, Any]:
+        return {
+            "crowdmap_mapper": {
+                "resolution": self.resolution,
+                "extent": None if self.extent is None else [float(v) for v in self.extent],
+                "max_clusters": self.max_clusters,
+                "selection": self.selection,
+                "wss_threshold": self.wss_threshold,
+                "min_wss_drop": self.min_wss_drop,
+                "directions": self.directions,
+                "min_observations": self.min_observations,
+                "min_speed": self.min_speed,
+                "max_samples_per_cell": self.max_samples_per_cell,
+                "n_init": self.n_init,
+                "max_iter": self.max_iter,
+                "dt": self.dt,
+                "seed": self.seed,
+            },
+            "sources": list(self.sources_),
+            "n_observations": self.n_observations_,
+            "n_outside": self.n_outside_,
+            "n_slow": self.n_slow_,
+        }
+
+
+def select_k(
+    wss: NDArray[np.float64],
+    n: NDArray[np.int64],
+    selection: str = "mean",
+    wss_threshold: float = 0.5,
+    min_wss_drop: float = 0.3,
+) -> NDArray[np.int64]:
+    """Choose the number of clusters per cell with an elbow rule.
+
+    Parameters
+    ----------
+    wss
+        Shape (C, max_k): within-cluster sum of squares of the best K-means for
+        K = 1..max_k, (m/s)²; NaN where K exceeds the cell's observations.
+    n
+        Shape (C,): observations per cell.
+    selection, wss_threshold, min_wss_drop
+        As in `CrowdMapper`.
+
+    Returns
+    -------
+    ndarray of int64, shape (C,)
+        The chosen K per cell, in 1..max_k.
+    """
+    wss = np.asarray(wss, dtype=np.float64)
+    n = np.asarray(n, dtype=np.float64)
+    n_cells, max_k = wss.shape
+    if selection == "bic":
+        ks = np.arange(1, max_k + 1)
+        variance = np.maximum(wss / (2 * n[:, None]), _BIC_VARIANCE_FLOOR)
+        # Isotropic Gaussian mixture in 2-D: 2K means, K - 1 weights, one variance.
+        n_params = 3 * ks
+        bic = 2 * n[:, None] * np.log(variance) + n_params * np.log(n[:, None])
+        bic[np.isnan(wss)] = np.inf
+        return (np.argmin(bic, axis=1) + 1).astype(np.int64)
+    score = wss / n[:, None] if selection == "mean" else wss
+    chosen = np.zeros(n_cells, dtype=np.int64)
+    for k in range(1, max_k + 1):
+        open_ = chosen == 0
+        s = score[:, k - 1]
+        unavailable = open_ & np.isnan(s)
+        chosen[unavailable] = k - 1
+        if k > 1:
+            flat = open_ & ~unavailable & (s > (1 - min_wss_drop) * score[:, k - 2])
+            chosen[flat] = k - 1
+        done = (chosen == 0) & (s < wss_threshold)
+        chosen[done] = k
+    chosen[chosen == 0] = max_k
+    return chosen
+
+
+def _modes(
+    centers: NDArray[np.float64], counts: NDArray[np.int64], mean_speed: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], ...]:
+    """Mode arrays (angle, speed, weight, count) from one clustering, heaviest first."""
+    keep = counts > 0
+    centers, counts, mean_speed = centers[keep], counts[keep], mean_speed[keep]
+    angle = wrap_angle(np.arctan2(centers[:, 1], centers[:, 0]))
+    weight = counts / counts.sum()
+    order = np.argsort(-counts, kind="stable")
+    return angle[order], mean_speed[order], weight[order], counts[order]
+
+
+def _snap_to_eight(
+    angle: NDArray[np.float64],
+    speed: NDArray[np.float64],
+    weight: NDArray[np.float64],
+    count: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], ...]:
+    """Snap mode directions to multiples of pi/4 and merge modes that coincide."""
+    sector = np.mod(np.round(angle / (np.pi / 4)).astype(np.int64), 8)
+    out_sector, inverse = np.unique(sector, return_inverse=True)
+    merged_count = np.bincount(inverse, weights=count).astype(np.int64)
+    merged_speed = np.bincount(inverse, weights=speed * count) / merged_count
+    merged_weight = np.bincount(inverse, weights=weight)
+    order = np.argsort(-merged_count, kind="stable")
+    merged_angle = wrap_angle(out_sector * (np.pi / 4))
+    return merged_angle[order], merged_speed[order], merged_weight[order], merged_count[order]
+
+
+def _splitmix64(x: NDArray[np.uint64] | np.uint64) -> NDArray[np.uint64]:
+    """SplitMix64 finaliser: a well-mixed 64-bit hash of each input (wrapping arithmetic)."""
+    with np.errstate(over="ignore"):
+        z = np.asarray(x, dtype=np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+
+def _cell_seeds(seed: int, keys: NDArray[np.int64]) -> NDArray[np.uint64]:
+    """A generator seed per cell from the mapper seed and the cell's (row, col)."""
+    r = _splitmix64(keys[:, 0].astype(np.uint64) ^ _splitmix64(np.uint64(seed)))
+    return _splitmix64(r ^ keys[:, 1].astype(np.uint64))
+
+
+def _int_at_least(value: int, low: int, name: str) -> int:
+    if isinstance(value, bool) or int(value) != value or int(value) < low:
+        raise InputError(f"{name}: expected an integer >= {low}, got {value!r}")
+    return int(value)

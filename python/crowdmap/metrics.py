@@ -1,0 +1,164 @@
+"""Flow matching (the paper's q-hat and q) and map quality.
+
+For an observed direction theta and a cell with directions {phi_1 .. phi_n}:
+
+- theta_m = min_i |wrap(theta - phi_i)|, the smallest angle to any of the cell's directions;
+- q_hat = (pi - theta_m) / pi, in [0, 1];
+- q = q_hat / (1 + (n - 1) * gamma), which stops a cell from scoring well by listing every
+  direction (the paper's gamma = 0.5);
+- a cell with no directions, or a point off the map, gives q_hat = q = 0.
+
+q_hat rewards maps with many directions per cell, so report q and the number of directions
+beside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from crowdmap._validation import as_array
+from crowdmap.errors import InputError
+from crowdmap.flowmap import FlowMap
+from crowdmap.geometry import angle_difference
+
+
+def direction_match(
+    theta: NDArray[np.float64], directions: NDArray[np.float64], gamma: float = 0.5
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """q_hat and q of directions against candidate direction sets.
+
+    Parameters
+    ----------
+    theta
+        Observed directions, shape (N,), rad.
+    directions
+        Shape (N, K), rad, NaN where absent.
+    gamma
+        Penalty per extra direction.
+
+    Returns
+    -------
+    q_hat, q : ndarray, shape (N,)
+    n : ndarray of int64, shape (N,)
+        Number of directions each was matched against.
+    """
+    n = np.sum(~np.isnan(directions), axis=1)
+    diff = angle_difference(theta[:, None], directions)
+    diff[np.isnan(directions)] = np.inf
+    theta_m = diff.min(axis=1, initial=np.inf)
+    q_hat = np.where(n > 0, (np.pi - np.minimum(theta_m, np.pi)) / np.pi, 0.0)
+    q = np.where(n > 0, q_hat / (1 + (np.maximum(n, 1) - 1) * gamma), 0.0)
+    return q_hat, q, n.astype(np.int64)
+
+
+def flow_match(
+    flow_map: FlowMap, observations: ArrayLike, gamma: float = 0.5
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Score each observation against the map cell it starts in.
+
+    Parameters
+    ----------
+    flow_map
+        The map.
+    observations
+        Shape (N, 4), [x, y, l, theta], world frame.
+    gamma
+        Penalty per extra direction (the paper's 0.5).
+
+    Returns
+    -------
+    q_hat, q : ndarray, shape (N,)
+        0 where the cell has no directions or the start is off the map.
+    n : ndarray of int64, shape (N,)
+        Directions in the observation's cell (0 off the map).
+    """
+    obs = as_array(observations, "observations", ncols=4)
+    if not (np.isfinite(gamma) and gamma >= 0):
+        raise InputError(f"gamma: expected a number >= 0, got {gamma!r}")
+    angle, _ = flow_map.modes_at(obs[:, :2])
+    return direction_match(obs[:, 3], angle, gamma)
+
+
+@dataclass(frozen=True)
+class HeldOutScore:
+    """Scores of a map on observations it was not built from.
+
+    Attributes
+    ----------
+    q_hat, q
+        Mean over all observations (those in cells without directions count as 0).
+    coverage
+        Share of observations whose cell has at least one direction.
+    n_observations
+        Observations scored.
+    mean_directions
+        Mean number of directions over the map's cells that have any.
+    """
+
+    q_hat: float
+    q: float
+    coverage: float
+    n_observations: int
+    mean_directions: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """The scores as a plain dict (for JSON)."""
+        return asdict(self)
+
+
+def held_out_score(flow_map: FlowMap, observations: ArrayLike, gamma: float = 0.5) -> HeldOutScore:
+    """Mean q_hat, q and coverage of `observations` against `flow_map` (see `flow_match`).
+
+    Raises
+    ------
+    InputError
+        If there are no observations to score.
+    """
+    q_hat, q, n = flow_match(flow_map, observations, gamma)
+    if q.size == 0:
+        raise InputError("observations: nothing to score (no held-out observations)")
+    dirs = flow_map.n_modes
+    return HeldOutScore(
+        q_hat=float(q_hat.mean()),
+        q=float(q.mean()),
+        coverage=float(np.mean(n > 0)),
+        n_observations=int(q.size),
+        mean_directions=float(dirs[dirs > 0].mean()) if np.any(dirs > 0) else 0.0,
+    )
+
+
+def map_quality(flow_map: FlowMap, reference: FlowMap) -> tuple[float, NDArray[np.float64]]:
+    """How well `flow_map` reproduces a reference map (the paper's average q_hat over cells).
+
+    Each reference cell with modes is looked up in `flow_map` at the cell's centre (so the
+    two maps may have different grids); its score is the weighted mean, over the reference
+    modes (weights = reference mode weights), of q_hat of that mode's direction against the
+    map's directions there.
+
+    Returns
+    -------
+    quality : float
+        Mean score over the reference cells with modes, in [0, 1].
+    loss : ndarray, shape of `reference`'s grid
+        1 - score per cell; NaN where the reference has no modes.
+    """
+    has = reference.n_modes > 0
+    if not np.any(has):
+        raise InputError("reference: the reference map has no cell with modes")
+    centers = reference.grid.cell_centers()[has]
+    map_angle, _ = flow_map.modes_at(centers)
+    ref_angle = reference.mode_angle[has]
+    ref_weight = np.nan_to_num(reference.mode_weight[has])
+    k = ref_angle.shape[1]
+    scores = np.zeros(ref_angle.shape)
+    for j in range(k):
+        present = ~np.isnan(ref_angle[:, j])
+        q_hat, _, _ = direction_match(np.nan_to_num(ref_angle[:, j]), map_angle)
+        scores[:, j] = np.where(present, q_hat, 0.0)
+    cell_score = np.sum(scores * ref_weight, axis=1) / np.sum(ref_weight, axis=1)
+    loss = np.full(reference.grid.shape, np.nan)
+    loss[has] = 1.0 - cell_score
+    return float(cell_score.mean()), loss
