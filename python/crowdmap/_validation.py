@@ -27,7 +27,9 @@ def as_array(value: ArrayLike, name: str, ncols: int | None = None) -> NDArray[n
             raise InputError(f"{name}: expected shape (N, {ncols}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise InputError(f"{name}: expected finite values, found {arr[tuple(bad)]} at {bad.tolist()}")
+        raise InputError(
+            f"{name}: expected finite values, found {arr[tuple(bad)]} at {bad.tolist()}"
+        )
     return arr
 
 
@@ -37,4 +39,3 @@ def positive(value: float, name: str) -> float:
     if not np.isfinite(v) or v <= 0:
         raise InputError(f"{name}: expected a positive number, got {value!r}")
     return v
-

@@ -27,7 +27,9 @@ def uninformed_map(like: FlowMap) -> FlowMap:
     weight = np.where(has[..., None], np.full((rows, cols, 8), 1 / 8), np.nan)
     count = np.zeros((rows, cols, 8), dtype=np.int64)
     meta = {"baseline": "uninformed", "like": like.meta}
-    return FlowMap(like.grid, angle, np.full_like(angle, np.nan), weight, count, like.cell_count, meta)
+    return FlowMap(
+        like.grid, angle, np.full_like(angle, np.nan), weight, count, like.cell_count, meta
+    )
 
 
 def histogram_map(observations: ArrayLike, like: FlowMap) -> FlowMap:
@@ -57,4 +59,6 @@ def histogram_map(observations: ArrayLike, like: FlowMap) -> FlowMap:
     weight = np.where(has, 1.0, np.nan)[..., None]
     count = np.where(has, hist.max(axis=2), 0)[..., None]
     meta = {"baseline": "histogram", "like": like.meta}
-    return FlowMap(like.grid, angle, np.full_like(angle, np.nan), weight, count, like.cell_count, meta)
+    return FlowMap(
+        like.grid, angle, np.full_like(angle, np.nan), weight, count, like.cell_count, meta
+    )

@@ -189,10 +189,14 @@ class FlowMap:
                     version = int(npz["format_version"])
                     if version != FORMAT_VERSION:
                         raise file_error(
-                            p, None, f"format_version {version}; this crowdmap reads {FORMAT_VERSION}"
+                            p,
+                            None,
+                            f"format_version {version}; this crowdmap reads {FORMAT_VERSION}",
                         )
                 if missing:
-                    raise file_error(p, None, f"not a crowdmap flow map: missing {', '.join(missing)}")
+                    raise file_error(
+                        p, None, f"not a crowdmap flow map: missing {', '.join(missing)}"
+                    )
                 data = {name: npz[name] for name in _ARRAYS}
         except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
             if isinstance(exc, InputError):

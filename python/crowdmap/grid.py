@@ -47,9 +47,7 @@ class Grid:
         object.__setattr__(self, "shape", (rows, cols))
 
     @classmethod
-    def from_extent(
-        cls, extent: tuple[float, float, float, float], resolution: float
-    ) -> Grid:
+    def from_extent(cls, extent: tuple[float, float, float, float], resolution: float) -> Grid:
         """The grid of `resolution` whose cells cover `extent` = (x_min, y_min, x_max, y_max)."""
         x_min, y_min, x_max, y_max = (float(v) for v in extent)
         if not (x_max > x_min and y_max > y_min):
@@ -68,7 +66,9 @@ class Grid:
         rows, cols = self.shape
         return (x0, y0, x0 + cols * self.resolution, y0 + rows * self.resolution)
 
-    def cell_of(self, xy: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    def cell_of(
+        self, xy: ArrayLike
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
         """Cells containing world points.
 
         Parameters

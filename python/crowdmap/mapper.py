@@ -134,7 +134,9 @@ class CrowdMapper:
         self.extent = extent
         self.max_clusters = _int_at_least(max_clusters, 1, "max_clusters")
         if selection not in SELECTIONS:
-            raise InputError(f"selection: expected one of {', '.join(SELECTIONS)}, got {selection!r}")
+            raise InputError(
+                f"selection: expected one of {', '.join(SELECTIONS)}, got {selection!r}"
+            )
         self.selection = selection
         self.wss_threshold = positive(wss_threshold, "wss_threshold")
         if not 0.0 <= float(min_wss_drop) < 1.0:
@@ -148,7 +150,9 @@ class CrowdMapper:
             raise InputError(f"min_speed: expected a speed >= 0 m/s, got {min_speed!r}")
         self.min_speed = float(min_speed)
         self.max_samples_per_cell = _int_at_least(
-            max_samples_per_cell, max(self.min_observations, self.max_clusters), "max_samples_per_cell"
+            max_samples_per_cell,
+            max(self.min_observations, self.max_clusters),
+            "max_samples_per_cell",
         )
         self.n_init = _int_at_least(n_init, 1, "n_init")
         self.max_iter = _int_at_least(max_iter, 1, "max_iter")
@@ -268,7 +272,12 @@ class CrowdMapper:
             if cell.modes is not None:
                 a, s, w, n = cell.modes
                 m = a.size
-                angle[rr, cc, :m], speed[rr, cc, :m], weight[rr, cc, :m], count[rr, cc, :m] = a, s, w, n
+                angle[rr, cc, :m], speed[rr, cc, :m], weight[rr, cc, :m], count[rr, cc, :m] = (
+                    a,
+                    s,
+                    w,
+                    n,
+                )
         return FlowMap(grid, angle, speed, weight, count, cell_count, self._meta())
 
     def _bounding_grid(self) -> Grid:

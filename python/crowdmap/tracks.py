@@ -63,9 +63,7 @@ class Tracks:
         object.__setattr__(self, "xy", xy)
 
     @classmethod
-    def from_unsorted(
-        cls, id: ArrayLike, t: ArrayLike, xy: ArrayLike, source: str = ""
-    ) -> Tracks:
+    def from_unsorted(cls, id: ArrayLike, t: ArrayLike, xy: ArrayLike, source: str = "") -> Tracks:
         """Sort samples by (id, t) and build `Tracks` (same parameters as the class)."""
         ids = np.asarray(id)
         tt = as_array(t, "t")

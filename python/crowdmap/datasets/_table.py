@@ -46,7 +46,9 @@ def read_table(path: Path, ncols: int, what: str) -> tuple[NDArray[np.float64], 
         try:
             values = [float(f) for f in fields]
         except ValueError:
-            raise file_error(path, number, f"expected numbers ({what}), got {line.strip()!r}") from None
+            raise file_error(
+                path, number, f"expected numbers ({what}), got {line.strip()!r}"
+            ) from None
         if not all(np.isfinite(values)):
             raise file_error(path, number, f"expected finite numbers, got {line.strip()!r}")
         rows.append(values)
@@ -71,7 +73,9 @@ def tracks_from_rows(
     """
     if np.any(ids != np.round(ids)):
         bad = int(np.flatnonzero(ids != np.round(ids))[0])
-        raise file_error(path, int(lines[bad]), f"expected an integer pedestrian id, got {ids[bad]}")
+        raise file_error(
+            path, int(lines[bad]), f"expected an integer pedestrian id, got {ids[bad]}"
+        )
     pid = ids.astype(np.int64)
     order = np.lexsort((np.arange(pid.size), pid))  # by id, then file order
     same = pid[order][1:] == pid[order][:-1]

@@ -1,0 +1,277 @@
+"""The ``crowdmap`` command line.
+
+User errors (bad files, bad options) print one line to stderr and exit with status 2;
+anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from tqdm import tqdm
+
+from crowdmap.datasets import FORMATS, read_tracks
+from crowdmap.datasets.synthetic import two_lane_corridor
+from crowdmap.errors import InputError
+from crowdmap.flowmap import FlowMap
+from crowdmap.mapper import DIRECTIONS, SELECTIONS, CrowdMapper
+from crowdmap.metrics import held_out_score
+from crowdmap.observations import observations_from_tracks
+from crowdmap.tracks import Tracks
+
+# Choices as enums, which is how typer shows and checks them; values come from the library.
+Format = Enum("Format", {f: f for f in FORMATS}, type=str)  # type: ignore[misc]
+Selection = Enum("Selection", {s: s for s in SELECTIONS}, type=str)  # type: ignore[misc]
+Directions = Enum("Directions", {"d" + d: d for d in DIRECTIONS}, type=str)  # type: ignore[misc]
+
+app = typer.Typer(
+    help="Crowd-flow maps from pedestrian tracks: build them, score them, plot them.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+DataArg = Annotated[
+    list[Path] | None,
+    typer.Argument(
+        help="Recordings: obsmat.txt / frame-id-x-y files, or dataset folders holding "
+        "obsmat.txt (e.g. an ETH/UCY scene folder).",
+        show_default=False,
+    ),
+]
+FormatOpt = Annotated[
+    Format,
+    typer.Option(
+        "--format",
+        help="File format: obsmat (ETH/UCY, 8 columns) or fidxy (frame id x y).",
+    ),
+]
+FrameRateOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--frame-rate",
+        help="Frame numbers per second, Hz: time = (frame - first frame) / rate. "
+        "Default 25 for obsmat; required for fidxy.",
+        show_default=False,
+    ),
+]
+
+
+def _load_tracks(paths: list[Path], fmt: str, frame_rate: float | None) -> list[Tracks]:
+    return [
+        read_tracks(p, fmt, frame_rate)
+        for p in tqdm(paths, desc="reading", unit="file", disable=None, leave=False)
+    ]
+
+
+@app.command("map")
+def map_command(
+    data: DataArg = None,
+    out: Annotated[Path, typer.Option("--out", help="Output flow map (.npz).")] = Path(
+        "flowmap.npz"
+    ),
+    fmt: FormatOpt = Format.obsmat,
+    frame_rate: FrameRateOpt = None,
+    dt: Annotated[float, typer.Option("--dt", help="Observation window Δt, s.")] = 1.0,
+    stride: Annotated[
+        float | None,
+        typer.Option(
+            "--stride",
+            help="Time between window starts on one track, s (default: Δt, no overlap).",
+            show_default=False,
+        ),
+    ] = None,
+    resolution: Annotated[float, typer.Option("--resolution", help="Cell side, m.")] = 1.0,
+    max_clusters: Annotated[
+        int, typer.Option("--max-clusters", min=1, help="Most flow modes per cell (N_c).")
+    ] = 4,
+    selection: Annotated[
+        Selection,
+        typer.Option(
+            "--selection",
+            help="Elbow rule: mean (per-observation WSS < threshold), paper (the paper's "
+            "absolute WSS), bic (information criterion).",
+        ),
+    ] = Selection.mean,
+    wss_threshold: Annotated[
+        float,
+        typer.Option(
+            "--wss-threshold",
+            help="Elbow threshold on the within-cluster sum of squares of velocities, (m/s)^2.",
+        ),
+    ] = 0.5,
+    directions: Annotated[
+        Directions,
+        typer.Option(
+            "--directions",
+            help="continuous: cluster mean directions; 8: snap to the 8 compass directions.",
+        ),
+    ] = Directions.dcontinuous,
+    min_speed: Annotated[
+        float,
+        typer.Option(
+            "--min-speed",
+            min=0.0,
+            help="Observations slower than this, m/s, are counted but not mapped "
+            "(standing people have no direction).",
+        ),
+    ] = 0.2,
+    until: Annotated[
+        float | None,
+        typer.Option(
+            "--until",
+            help="Use only observations starting before this time, s from each recording's "
+            "first frame (map the past, score the rest with evaluate-map --from).",
+            show_default=False,
+        ),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot",
+            help="Also draw the map to this image (PNG/SVG/PDF). Over the scene's "
+            "reference.png when a single dataset folder with reference.png and H.txt is given.",
+            show_default=False,
+        ),
+    ] = None,
+    ros: Annotated[
+        Path | None,
+        typer.Option(
+            "--ros",
+            help="Also export traversability for ROS map_server to this .pgm (+ .yaml).",
+            show_default=False,
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
+) -> None:
+    """Build a crowd-flow map from recordings (or, with no DATA, from a synthetic corridor)."""
+    mapper = CrowdMapper(
+        resolution=resolution,
+        max_clusters=max_clusters,
+        selection=selection.value,
+        wss_threshold=wss_threshold,
+        directions=directions.value,
+        min_speed=min_speed,
+        dt=dt,
+        seed=seed,
+    )
+    if data:
+        all_tracks = _load_tracks(data, fmt.value, frame_rate)
+    else:
+        all_tracks = [two_lane_corridor(seed=seed)]
+        typer.echo(f"no DATA given: mapping a {all_tracks[0].source}")
+    for tracks in all_tracks:
+        obs = observations_from_tracks(tracks, dt=dt, stride=stride, until=until)
+        mapper.partial_fit(obs, source=tracks.source)
+    flow_map = mapper.flow_map()
+    written = flow_map.save(out)
+    n_modes = flow_map.n_modes
+    typer.echo(
+        f"{written}: {flow_map.grid.shape[0]}x{flow_map.grid.shape[1]} cells of "
+        f"{resolution:g} m, {int(np.sum(n_modes > 0))} with flow "
+        f"({float(n_modes[n_modes > 0].mean()) if np.any(n_modes) else 0:.2f} directions each); "
+        f"{mapper.n_observations_} observations, {mapper.n_slow_} slower than "
+        f"{min_speed:g} m/s, {mapper.n_outside_} outside the map"
+    )
+    if plot is not None:
+        _plot(flow_map, data, plot)
+    if ros is not None:
+        pgm, yaml = flow_map.to_ros_map(ros)
+        typer.echo(f"{pgm}, {yaml}: ROS map_server traversability")
+
+
+def _plot(flow_map: FlowMap, data: list[Path] | None, path: Path) -> None:
+    from crowdmap.plotting import plot_flow_map, read_homography
+
+    background = homography = None
+    folder = data[0] if data and len(data) == 1 and data[0].is_dir() else None
+    if folder and (folder / "reference.png").is_file() and (folder / "H.txt").is_file():
+        import matplotlib.image
+
+        background = matplotlib.image.imread(folder / "reference.png")
+        homography = read_homography(folder / "H.txt")
+    fig = plot_flow_map(flow_map, background=background, homography=homography)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    typer.echo(f"{path}: flow map figure")
+
+
+@app.command("evaluate-map")
+def evaluate_map_command(
+    map_path: Annotated[Path, typer.Argument(metavar="MAP.npz", help="A crowdmap flow map.")],
+    data: DataArg = None,
+    fmt: FormatOpt = Format.obsmat,
+    frame_rate: FrameRateOpt = None,
+    start: Annotated[
+        float | None,
+        typer.Option(
+            "--from",
+            help="Score only observations starting at or after this time, s from each "
+            "recording's first frame.",
+            show_default=False,
+        ),
+    ] = None,
+    min_speed: Annotated[
+        float | None,
+        typer.Option(
+            "--min-speed",
+            min=0.0,
+            help="Skip (and count) observations slower than this, m/s. Default: the value the "
+            "map was built with, so standing people are excluded the same way.",
+            show_default=False,
+        ),
+    ] = None,
+    gamma: Annotated[
+        float, typer.Option("--gamma", min=0.0, help="Penalty per extra direction in q.")
+    ] = 0.5,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Score held-out observations against a map: mean q_hat, q, coverage, directions."""
+    if not data:
+        raise InputError("evaluate-map: give at least one recording (DATA) to score")
+    flow_map = FlowMap.load(map_path)
+    params = flow_map.meta.get("crowdmap_mapper", {})
+    dt = float(params.get("dt", 1.0))
+    speed_floor = float(params.get("min_speed", 0.0)) if min_speed is None else min_speed
+    obs = np.concatenate(
+        [
+            observations_from_tracks(t, dt=dt, start=start)
+            for t in _load_tracks(data, fmt.value, frame_rate)
+        ]
+    )
+    slow = obs[:, 2] / dt < speed_floor
+    score = held_out_score(flow_map, obs[~slow], gamma)
+    result = {**score.as_dict(), "n_slow": int(slow.sum()), "min_speed": speed_floor}
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    typer.echo(
+        f"q_hat {score.q_hat:.3f}   q {score.q:.3f}   coverage {score.coverage:.3f}   "
+        f"directions/cell {score.mean_directions:.2f}\n"
+        f"{score.n_observations} observations scored, {int(slow.sum())} slower than "
+        f"{speed_floor:g} m/s skipped"
+    )
+
+
+def main() -> None:
+    """Entry point of the ``crowdmap`` script."""
+    try:
+        app()
+    except (InputError, OSError) as exc:
+        message = (
+            str(exc)
+            if isinstance(exc, InputError)
+            else f"{exc.filename or ''}: {exc.strerror or exc}"
+        )
+        typer.echo(f"crowdmap: error: {message}", err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
