@@ -88,7 +88,7 @@ class CrowdMapper:
         a standing person's displacement has no meaningful direction. 0 keeps all.
     max_samples_per_cell
         Bound on the sample each cell keeps (a uniform random sample of everything it was
-        fed, without replacement). Memory is at most 24 bytes × this per cell.
+        fed, without replacement). Memory is at most 24 bytes times this per cell.
     n_init
         K-means restarts per K >= 2 (best WSS kept).
     max_iter

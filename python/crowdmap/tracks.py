@@ -52,7 +52,8 @@ class Tracks:
         xy = as_array(self.xy, "xy", ncols=2)
         if t.shape != ids.shape or xy.shape[0] != ids.shape[0]:
             raise InputError(
-                f"id, t, xy: expected equal lengths, got {ids.shape[0]}, {t.shape[0]}, {xy.shape[0]}"
+                "id, t, xy: expected equal lengths, "
+                f"got {ids.shape[0]}, {t.shape[0]}, {xy.shape[0]}"
             )
         ids = ids.astype(np.int64)
         same = ids[1:] == ids[:-1]
