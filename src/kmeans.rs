@@ -88,6 +88,10 @@ fn kmeanspp(points: &[[f64; 2]], k: usize, rng: &mut Pcg64Mcg) -> Vec<[f64; 2]> 
 }
 
 /// One Lloyd run from `centers`; returns (wss, centers, labels).
+///
+/// Each pass assigns every point to its nearest centre and accumulates the new centres in
+/// the same sweep. When a pass changes no label, the centres it was measured against are
+/// already the means of their clusters, so that pass's WSS is final.
 fn lloyd(
     points: &[[f64; 2]],
     mut centers: Vec<[f64; 2]>,
@@ -95,31 +99,37 @@ fn lloyd(
 ) -> (f64, Vec<[f64; 2]>, Vec<usize>) {
     let k = centers.len();
     let mut labels = vec![usize::MAX; points.len()];
-    for _ in 0..max_iter.max(1) {
+    let mut sums = vec![[0.0f64; 2]; k];
+    let mut counts = vec![0usize; k];
+    let mut iter = 0;
+    loop {
         let mut changed = false;
+        let mut wss = 0.0;
+        sums.iter_mut().for_each(|s| *s = [0.0, 0.0]);
+        counts.iter_mut().for_each(|c| *c = 0);
         for (label, &p) in labels.iter_mut().zip(points) {
-            let (j, _) = nearest(p, &centers);
+            let (j, d) = nearest(p, &centers);
+            wss += d;
             if *label != j {
                 *label = j;
                 changed = true;
             }
-        }
-        if !changed {
-            break;
-        }
-        let mut sums = vec![[0.0f64; 2]; k];
-        let mut counts = vec![0usize; k];
-        for (&j, &p) in labels.iter().zip(points) {
             sums[j][0] += p[0];
             sums[j][1] += p[1];
             counts[j] += 1;
         }
+        iter += 1;
+        if !changed || iter >= max_iter {
+            return (wss, centers, labels);
+        }
         for j in 0..k {
             if counts[j] > 0 {
-                centers[j] = [sums[j][0] / counts[j] as f64, sums[j][1] / counts[j] as f64];
+                let n = counts[j] as f64;
+                centers[j] = [sums[j][0] / n, sums[j][1] / n];
             } else {
-                // Empty cluster: move it onto the point worst served by its centre.
-                let far = labels
+                // Empty cluster: move it onto the point farthest from its own centre (as
+                // measured in this pass) and give that point to it.
+                let (far, _) = labels
                     .iter()
                     .zip(points)
                     .map(|(&l, &p)| sq_dist(p, centers[l]))
@@ -128,19 +138,11 @@ fn lloyd(
                         (0, -1.0),
                         |best, (i, d)| if d > best.1 { (i, d) } else { best },
                     );
-                centers[j] = points[far.0];
-                labels[far.0] = j;
+                centers[j] = points[far];
+                labels[far] = j;
             }
         }
     }
-    // Final assignment against the final centres, so wss and labels agree.
-    let mut wss = 0.0;
-    for (label, &p) in labels.iter_mut().zip(points) {
-        let (j, d) = nearest(p, &centers);
-        *label = j;
-        wss += d;
-    }
-    (wss, centers, labels)
 }
 
 /// Cluster one cell's points for every K in `1..=max_k`.

@@ -72,7 +72,10 @@ fn kmeans_cells<'py>(
             pts.nrows()
         )));
     }
-    let flat: Vec<[f64; 2]> = pts.rows().into_iter().map(|r| [r[0], r[1]]).collect();
+    let flat: Vec<[f64; 2]> = match pts.as_slice() {
+        Some(s) => s.chunks_exact(2).map(|r| [r[0], r[1]]).collect(),
+        None => pts.rows().into_iter().map(|r| [r[0], r[1]]).collect(),
+    };
     let params = KMeansParams {
         max_k,
         n_init,

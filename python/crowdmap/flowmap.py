@@ -3,8 +3,8 @@
 Each cell holds up to K modes, sorted by decreasing weight. A mode is a direction (rad,
 (-pi, pi]), a mean speed (m/s), a weight (its share of the cell's clustered observations;
 a cell's weights sum to 1) and a count (observations clustered into it). Absent modes are
-NaN (angle, speed, weight) and 0 (count). `cell_count` is every observation that fell into
-the cell, including cells too sparse to get modes.
+NaN (angle, speed, weight) and 0 (count). `cell_count` is every observation that started in
+the cell, including those too slow to cluster and cells too sparse to get modes.
 
 File format (``.npz``, version 1), readable with numpy alone (``np.load(path)``):
 
@@ -30,6 +30,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -176,35 +177,15 @@ class FlowMap:
         Raises
         ------
         InputError
-            Naming the file, for a missing, truncated or non-npz file, another format
-            version, a missing array or inconsistent shapes.
+            Naming the file, for a missing, truncated, corrupted or non-npz file, another
+            format version, a missing array or inconsistent shapes.
         """
         p = Path(path)
         if not p.is_file():
             raise file_error(p, None, "no such map file")
         try:
-            with np.load(p, allow_pickle=False) as npz:
-                missing = [name for name in _ARRAYS if name not in npz.files]
-                if "format_version" not in missing:
-                    version = int(npz["format_version"])
-                    if version != FORMAT_VERSION:
-                        raise file_error(
-                            p,
-                            None,
-                            f"format_version {version}; this crowdmap reads {FORMAT_VERSION}",
-                        )
-                if missing:
-                    raise file_error(
-                        p, None, f"not a crowdmap flow map: missing {', '.join(missing)}"
-                    )
-                data = {name: npz[name] for name in _ARRAYS}
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise
-            raise file_error(p, None, f"not a readable .npz flow map ({exc})") from None
-        try:
+            data = _read_npz(p)
             grid = Grid(tuple(data["origin"]), float(data["resolution"]), tuple(data["shape"]))
-            meta = json.loads(str(data["meta"]))
             return cls(
                 grid,
                 data["mode_angle"],
@@ -212,9 +193,14 @@ class FlowMap:
                 data["mode_weight"],
                 data["mode_count"],
                 data["cell_count"],
-                meta,
+                json.loads(str(data["meta"])),
             )
-        except (InputError, TypeError, json.JSONDecodeError) as exc:
+        except InputError as exc:
+            message = str(exc)
+            if message.startswith(str(p)):
+                raise
+            raise file_error(p, None, f"inconsistent flow map: {message}") from None
+        except (ValueError, TypeError, KeyError) as exc:
             raise file_error(p, None, f"inconsistent flow map: {exc}") from None
 
     def to_ros_map(self, path: str | PathLike[str]) -> tuple[Path, Path]:
@@ -255,10 +241,41 @@ class FlowMap:
         return pgm, yaml
 
 
+def _read_npz(p: Path) -> dict[str, NDArray[Any]]:
+    """All arrays of a version-1 map file, checked for presence and version."""
+    try:
+        with np.load(p, allow_pickle=False) as npz:
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise file_error(p, None, "not a crowdmap flow map: expected an .npz archive")
+            missing = [name for name in _ARRAYS if name not in npz.files]
+            if "format_version" not in missing:
+                version = npz["format_version"]
+                if version.shape != () or int(version) != FORMAT_VERSION:
+                    raise file_error(
+                        p, None, f"format_version {version}; this crowdmap reads {FORMAT_VERSION}"
+                    )
+            if missing:
+                raise file_error(p, None, f"not a crowdmap flow map: missing {', '.join(missing)}")
+            return {name: npz[name] for name in _ARRAYS}
+    except InputError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
+        raise file_error(p, None, f"not a readable .npz flow map ({exc})") from None
+
+
 def _atomic_write(path: Path, write: Any) -> None:
-    """Call ``write(binary_file)`` on a temp file beside `path`, then rename it over `path`."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    """Call ``write(binary_file)`` on a temp file beside `path`, then rename it over `path`.
+
+    Raises
+    ------
+    InputError
+        Naming `path`, if it cannot be written (missing permission, no such folder...).
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise file_error(path, None, f"cannot write here ({exc.strerror})") from None
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)

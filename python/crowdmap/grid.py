@@ -16,6 +16,35 @@ from numpy.typing import ArrayLike, NDArray
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 
+# Coordinates within this many cells below a cell boundary count as on it, so that
+# indices computed from different but equal origins (x / r - c0 versus (x - c0 r) / r)
+# agree despite float round-off.
+_BOUNDARY_EPS = 1e-9
+
+
+def cell_indices(
+    xy: NDArray[np.float64], origin: tuple[float, float], resolution: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Unbounded (row, col) of world points on a grid with `origin` and `resolution`.
+
+    Parameters
+    ----------
+    xy
+        Points, shape (N, 2), metres.
+    origin
+        World (x, y) of cell (0, 0)'s lower-left corner, metres.
+    resolution
+        Cell side, metres.
+
+    Returns
+    -------
+    rows, cols : ndarray of int64, shape (N,)
+        May be negative or beyond any grid's shape.
+    """
+    col = np.floor((xy[:, 0] - origin[0]) / resolution + _BOUNDARY_EPS)
+    row = np.floor((xy[:, 1] - origin[1]) / resolution + _BOUNDARY_EPS)
+    return row.astype(np.int64), col.astype(np.int64)
+
 
 @dataclass(frozen=True)
 class Grid:
@@ -84,12 +113,9 @@ class Grid:
             Whether the point lies on the grid.
         """
         p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        col = np.floor((p[:, 0] - self.origin[0]) / self.resolution)
-        row = np.floor((p[:, 1] - self.origin[1]) / self.resolution)
+        row, col = cell_indices(p, self.origin, self.resolution)
         inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
-        row = np.where(inside, row, 0).astype(np.int64)
-        col = np.where(inside, col, 0).astype(np.int64)
-        return row, col, inside
+        return np.where(inside, row, 0), np.where(inside, col, 0), inside
 
     def cell_centers(self) -> NDArray[np.float64]:
         """World (x, y) of every cell centre, shape (rows, cols, 2), metres."""

@@ -31,7 +31,7 @@ from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
 from crowdmap.geometry import wrap_angle
-from crowdmap.grid import Grid
+from crowdmap.grid import Grid, cell_indices
 
 #: Elbow rules `CrowdMapper` accepts for ``selection``.
 SELECTIONS = ("mean", "paper", "bic")
@@ -61,8 +61,9 @@ class CrowdMapper:
     resolution
         Cell side, metres.
     extent
-        (x_min, y_min, x_max, y_max), metres. If given, the map covers exactly this
-        rectangle and observations starting outside it are counted in `n_outside_`. If None,
+        (x_min, y_min, x_max, y_max), metres. If given, the map covers this rectangle
+        (rounded up to whole cells) and observations starting outside the rectangle are
+        counted in `n_outside_` and not mapped. If None,
         the map covers whatever it is fed (cells are stored sparsely on a grid anchored at
         the world origin).
     max_clusters
@@ -84,8 +85,9 @@ class CrowdMapper:
     min_observations
         Cells with fewer clustered observations get no modes.
     min_speed
-        Observations slower than this, m/s, are counted in `n_slow_` and not clustered:
-        a standing person's displacement has no meaningful direction. 0 keeps all.
+        Observations slower than this, m/s, are counted in `n_slow_` and in their cell's
+        `cell_count` but not clustered: a standing person's displacement has no meaningful
+        direction. 0 clusters all.
     max_samples_per_cell
         Bound on the sample each cell keeps (a uniform random sample of everything it was
         fed, without replacement). Memory is at most 24 bytes times this per cell.
@@ -105,9 +107,10 @@ class CrowdMapper:
     n_observations_ : int
         Observations fed so far (including outside and slow ones).
     n_outside_ : int
-        Observations starting outside `extent`.
+        Observations starting outside `extent` (slow or not).
     n_slow_ : int
-        Observations slower than `min_speed`.
+        Observations slower than `min_speed` (inside `extent` or not). Those inside still
+        count in their cell's `cell_count`: a standing person shows the place is walkable.
     sources_ : list of str
         Data sources named in `partial_fit` calls.
     """
@@ -131,7 +134,7 @@ class CrowdMapper:
     ) -> None:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
-        self.extent = extent
+        self.extent = None if extent is None else tuple(float(v) for v in extent)
         self.max_clusters = _int_at_least(max_clusters, 1, "max_clusters")
         if selection not in SELECTIONS:
             raise InputError(
@@ -158,6 +161,8 @@ class CrowdMapper:
         self.max_iter = _int_at_least(max_iter, 1, "max_iter")
         self.dt = positive(dt, "dt")
         self.seed = _int_at_least(seed, 0, "seed")
+        if self.seed >= 2**64:
+            raise InputError(f"seed: expected an integer in [0, 2**64), got {seed!r}")
         self._reset()
 
     def _reset(self) -> None:
@@ -201,9 +206,9 @@ class CrowdMapper:
         slow = obs[:, 2] / self.dt < self.min_speed
         self.n_slow_ += int(np.count_nonzero(slow))
         rows, cols, inside = self._cell_index(obs[:, :2])
-        self.n_outside_ += int(np.count_nonzero(~inside & ~slow))
-        keep = inside & ~slow
-        obs, rows, cols, priority = obs[keep], rows[keep], cols[keep], priority[keep]
+        self.n_outside_ += int(np.count_nonzero(~inside))
+        obs, rows, cols = obs[inside], rows[inside], cols[inside]
+        priority, slow = priority[inside], slow[inside]
         if obs.shape[0] == 0:
             return self
 
@@ -216,24 +221,30 @@ class CrowdMapper:
         for c, (r, q) in enumerate(keys):
             members = order[bounds[c] : bounds[c + 1]]
             cell = self._cells.setdefault((int(r), int(q)), _Cell())
+            cell.count += members.size
+            members = members[~slow[members]]
+            if members.size == 0:
+                continue
             prio = np.concatenate((cell.priority, priority[members]))
             vel = np.concatenate((cell.velocity, velocity[members]))
             # Bottom-k sampling: the `cap` smallest priorities are a uniform sample without
             # replacement, and the same whichever chunks the observations came in.
             pick = np.argsort(prio, kind="stable")[:cap]
             cell.priority, cell.velocity = prio[pick], vel[pick]
-            cell.count += members.size
             cell.dirty = True
         return self
 
     def _cell_index(
         self, xy: NDArray[np.float64]
     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
-        if self.grid is not None:
-            return self.grid.cell_of(xy)
-        rows = np.floor(xy[:, 1] / self.resolution).astype(np.int64)
-        cols = np.floor(xy[:, 0] / self.resolution).astype(np.int64)
-        return rows, cols, np.ones(xy.shape[0], dtype=bool)
+        if self.grid is None:
+            rows, cols = cell_indices(xy, (0.0, 0.0), self.resolution)
+            return rows, cols, np.ones(xy.shape[0], dtype=bool)
+        rows, cols, inside = self.grid.cell_of(xy)
+        # The grid is rounded up to whole cells; the extent itself is what counts.
+        x_min, y_min, x_max, y_max = self.extent
+        within = (xy[:, 0] >= x_min) & (xy[:, 0] < x_max) & (xy[:, 1] >= y_min) & (xy[:, 1] < y_max)
+        return rows, cols, inside & within
 
     # ---------------------------------------------------------------- the map
 
@@ -254,7 +265,7 @@ class CrowdMapper:
         if not self._cells:
             raise InputError(
                 f"no observations to map (fed {self.n_observations_}, "
-                f"{self.n_outside_} outside the extent, {self.n_slow_} slower than min_speed)"
+                f"{self.n_outside_} outside the extent)"
             )
         self._cluster_dirty()
         grid = self.grid or self._bounding_grid()

@@ -35,6 +35,8 @@ def read_table(path: Path, ncols: int, what: str) -> tuple[NDArray[np.float64], 
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise file_error(path, None, f"expected a text file ({what})") from None
+    except OSError as exc:
+        raise file_error(path, None, f"cannot read ({exc.strerror}); expected {what}") from None
     rows: list[list[float]] = []
     lines: list[int] = []
     for number, line in enumerate(text.splitlines(), start=1):

@@ -1,0 +1,208 @@
+"""The compiled `crowdmap._core.kmeans_cells` contract (see python/crowdmap/_core.pyi)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from crowdmap import _core
+
+
+def blobs(rng: np.random.Generator, centers, sizes, spread: float = 0.05) -> np.ndarray:
+    return np.concatenate(
+        [c + rng.normal(0.0, spread, (n, 2)) for c, n in zip(centers, sizes, strict=True)]
+    )
+
+
+def batch(cells: list[np.ndarray]):
+    points = np.concatenate(cells) if cells else np.empty((0, 2))
+    offsets = np.zeros(len(cells) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([c.shape[0] for c in cells])
+    return np.ascontiguousarray(points, dtype=np.float64), offsets
+
+
+@pytest.fixture(scope="module")
+def cells() -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [
+        blobs(rng, [(1.2, 0.0), (-1.2, 0.0)], [30, 20]),  # two flows
+        rng.normal(0.0, 1.0, (7, 2)),
+        np.array([[0.5, 0.5], [0.6, 0.4]]),  # fewer points than max_k
+        np.empty((0, 2)),  # an empty cell
+        blobs(rng, [(0, 1), (1, 0), (0, -1), (-1, 0)], [40, 30, 20, 10]),
+        np.array([[1.0, 1.0]] * 5),  # duplicates only
+    ]
+
+
+MAX_K = 4
+SEEDS = np.array([11, 12, 13, 14, 15, 16], dtype=np.uint64)
+
+
+@pytest.fixture(scope="module")
+def result(cells):
+    points, offsets = batch(cells)
+    return _core.kmeans_cells(points, offsets, SEEDS, MAX_K, 3, 100)
+
+
+def test_shapes_and_dtypes(result, cells):
+    wss, centers, counts, mean_norm = result
+    c = len(cells)
+    assert wss.shape == (c, MAX_K) and wss.dtype == np.float64
+    assert centers.shape == (c, MAX_K, MAX_K, 2) and centers.dtype == np.float64
+    assert counts.shape == (c, MAX_K, MAX_K) and counts.dtype == np.int64
+    assert mean_norm.shape == (c, MAX_K, MAX_K) and mean_norm.dtype == np.float64
+
+
+def test_nan_where_k_exceeds_points(result, cells):
+    wss, centers, counts, mean_norm = result
+    for i, pts in enumerate(cells):
+        n = pts.shape[0]
+        for k in range(1, MAX_K + 1):
+            if k > n:
+                assert np.isnan(wss[i, k - 1]), (i, k)
+                assert np.all(np.isnan(centers[i, k - 1])), (i, k)
+                assert np.all(counts[i, k - 1] == 0), (i, k)
+                assert np.all(np.isnan(mean_norm[i, k - 1])), (i, k)
+            else:
+                assert np.isfinite(wss[i, k - 1]) and wss[i, k - 1] >= 0, (i, k)
+                # Slots j >= K are unused.
+                assert np.all(np.isnan(centers[i, k - 1, k:])), (i, k)
+                assert np.all(counts[i, k - 1, k:] == 0), (i, k)
+                assert np.all(np.isfinite(centers[i, k - 1, :k])), (i, k)
+
+
+def test_counts_sum_to_n_and_are_ordered(result, cells):
+    _, _, counts, _ = result
+    for i, pts in enumerate(cells):
+        n = pts.shape[0]
+        for k in range(1, min(n, MAX_K) + 1):
+            c = counts[i, k - 1, :k]
+            assert c.sum() == n, (i, k)
+            assert np.all(c >= 0)
+            assert np.all(np.diff(c) <= 0), (i, k, c)  # decreasing count
+
+
+def test_k1_is_the_mean(result, cells):
+    wss, centers, counts, mean_norm = result
+    for i, pts in enumerate(cells):
+        if pts.shape[0] == 0:
+            continue
+        mean = pts.mean(axis=0)
+        np.testing.assert_allclose(centers[i, 0, 0], mean, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(wss[i, 0], np.sum((pts - mean) ** 2), rtol=1e-10, atol=1e-12)
+        assert counts[i, 0, 0] == pts.shape[0]
+        np.testing.assert_allclose(mean_norm[i, 0, 0], np.hypot(*pts.T).mean(), rtol=1e-12)
+
+
+def test_wss_is_that_of_the_nearest_centre_assignment(result, cells):
+    # For each K the WSS is that of assigning every point to its nearest returned centre, and
+    # never above the K = 1 spread.
+    wss, centers, _, _ = result
+    for i, pts in enumerate(cells):
+        for k in range(2, min(pts.shape[0], MAX_K) + 1):
+            ctr = centers[i, k - 1, :k]
+            d2 = np.sum((pts[:, None, :] - ctr[None]) ** 2, axis=2)
+            np.testing.assert_allclose(wss[i, k - 1], d2.min(axis=1).sum(), rtol=1e-9, atol=1e-12)
+            assert wss[i, k - 1] <= wss[i, 0] + 1e-12
+
+
+def test_separated_blobs_are_found(result):
+    wss, centers, counts, mean_norm = result
+    np.testing.assert_array_equal(counts[0, 1, :2], [30, 20])
+    np.testing.assert_allclose(centers[0, 1, 0], [1.2, 0.0], atol=0.05)
+    np.testing.assert_allclose(centers[0, 1, 1], [-1.2, 0.0], atol=0.05)
+    np.testing.assert_allclose(mean_norm[0, 1, :2], [1.2, 1.2], atol=0.05)
+    assert wss[0, 1] < 0.05 * wss[0, 0]
+    np.testing.assert_array_equal(counts[4, 3], [40, 30, 20, 10])
+    np.testing.assert_allclose(centers[4, 3], [(0, 1), (1, 0), (0, -1), (-1, 0)], atol=0.05)
+    # Duplicates: zero spread for every K.
+    np.testing.assert_array_equal(wss[5, :], 0.0)
+
+
+def test_deterministic_for_a_seed(cells, result):
+    points, offsets = batch(cells)
+    again = _core.kmeans_cells(points, offsets, SEEDS, MAX_K, 3, 100)
+    for a, b in zip(result, again, strict=True):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_cell_result_independent_of_batch(cells, result):
+    # Each cell alone, and the batch reversed, give the same bits for every cell.
+    for i, pts in enumerate(cells):
+        p, o = batch([pts])
+        alone = _core.kmeans_cells(p, o, SEEDS[i : i + 1], MAX_K, 3, 100)
+        for a, b in zip(result, alone, strict=True):
+            assert a[i].tobytes() == b[0].tobytes(), i
+    p, o = batch(cells[::-1])
+    rev = _core.kmeans_cells(p, o, SEEDS[::-1].copy(), MAX_K, 3, 100)
+    for a, b in zip(result, rev, strict=True):
+        assert a.tobytes() == b[::-1].tobytes()
+
+
+def test_seed_changes_only_that_cell(cells):
+    rng = np.random.default_rng(5)
+    noisy = [rng.normal(0, 1, (60, 2)) for _ in range(3)]
+    p, o = batch(noisy)
+    a = _core.kmeans_cells(p, o, np.array([1, 2, 3], np.uint64), 4, 1, 100)
+    b = _core.kmeans_cells(p, o, np.array([1, 99, 3], np.uint64), 4, 1, 100)
+    for x, y in zip(a, b, strict=True):
+        assert x[0].tobytes() == y[0].tobytes()
+        assert x[2].tobytes() == y[2].tobytes()
+
+
+def test_defaults_and_empty_batch():
+    p, o = batch([np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])])
+    wss, centers, counts, _ = _core.kmeans_cells(p, o, np.array([0], np.uint64), 2)
+    assert wss.shape == (1, 2) and counts[0, 1].sum() == 3
+    wss, centers, counts, mean_norm = _core.kmeans_cells(
+        np.empty((0, 2)), np.zeros(1, np.int64), np.empty(0, np.uint64), 3
+    )
+    assert wss.shape == (0, 3) and centers.shape == (0, 3, 3, 2) and counts.shape == (0, 3, 3)
+    assert mean_norm.shape == (0, 3, 3)
+
+
+def test_more_restarts_never_worse():
+    rng = np.random.default_rng(9)
+    pts = [rng.normal(0, 1, (80, 2)) for _ in range(5)]
+    p, o = batch(pts)
+    seeds = np.arange(5, dtype=np.uint64)
+    one = _core.kmeans_cells(p, o, seeds, 4, 1, 100)[0]
+    many = _core.kmeans_cells(p, o, seeds, 4, 10, 100)[0]
+    # For K = 2 both start the cell's generator stream alike, so the first restart of `many`
+    # is the only restart of `one` (for K >= 3 the streams differ).
+    assert np.all(many[:, :2] <= one[:, :2] + 1e-12)
+
+
+POINTS = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+
+
+@pytest.mark.parametrize(
+    ("offsets", "seeds"),
+    [
+        ([1, 4], [0]),  # does not start at 0
+        ([0, 3, 2, 4], [0, 0, 0]),  # decreases
+        ([0, 3], [0]),  # does not end at len(points)
+        ([0, 5], [0]),  # past the end
+        ([0, -1, 4], [0, 0]),  # negative
+        ([0, 2, 4], [0]),  # one entry too many for the seeds
+        ([0, 4], [0, 1]),  # one entry too few for the seeds
+        ([], []),  # empty offsets
+    ],
+)
+def test_bad_offsets(offsets, seeds):
+    with pytest.raises(ValueError, match="offsets"):
+        _core.kmeans_cells(POINTS, np.asarray(offsets, np.int64), np.asarray(seeds, np.uint64), 2)
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"max_k": 0}, {"max_k": 2, "n_init": 0}, {"max_k": 2, "max_iter": 0}]
+)
+def test_zero_counts(kwargs):
+    with pytest.raises(ValueError):
+        _core.kmeans_cells(POINTS, np.array([0, 4], np.int64), np.array([0], np.uint64), **kwargs)
+
+
+def test_bad_points_shape():
+    with pytest.raises(ValueError, match="points"):
+        _core.kmeans_cells(
+            np.zeros((4, 3)), np.array([0, 4], np.int64), np.array([0], np.uint64), 2
+        )
