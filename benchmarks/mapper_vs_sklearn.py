@@ -10,8 +10,9 @@ What it measures, in one run on the same synthetic velocity vectors:
    init="k-means++", n_init=N_INIT, max_iter=100, random_state=seed)`` for K = 1, 2, ...,
    stopping as soon as the elbow rule of `crowdmap.mapper.select_k` is decided (so it fits
    only the K it needs). One timed pass, after one untimed warm-up fit.
-2. crowdmap: one `crowdmap._core.kmeans_cells` call over all cells (every K = 1..max_k)
-   plus `crowdmap.mapper.select_k`. Median of ``--repeat`` timed runs after one warm-up.
+2. crowdmap: one `crowdmap._core.kmeans_cells` call over all cells, which applies the same
+   elbow rule inside the Rust core and likewise stops each cell at its elbow. Median of
+   ``--repeat`` timed runs after one warm-up.
    Also timed: the full ``CrowdMapper(...).fit(obs).flow_map()`` path on observations
    [x, y, l, theta] built from the same vectors (informational; the headline ratio is the
    clustering one).
@@ -171,11 +172,18 @@ def run_sklearn(
 def run_crowdmap(
     cells: Cells, args: argparse.Namespace
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """One batched Rust call over all cells, then the elbow rule."""
-    wss, _, _, _ = _core.kmeans_cells(
-        cells.velocity, cells.offsets, cells.seeds, args.max_k, args.n_init, args.max_iter
+    """One batched Rust call over all cells, stopping each cell at its elbow."""
+    wss, _, _, _, chosen = _core.kmeans_cells(
+        cells.velocity,
+        cells.offsets,
+        cells.seeds,
+        args.max_k,
+        n_init=args.n_init,
+        max_iter=args.max_iter,
+        selection=args.selection,
+        wss_threshold=args.wss_threshold,
+        min_wss_drop=args.min_wss_drop,
     )
-    chosen = select_k(wss, cells.counts, args.selection, args.wss_threshold, args.min_wss_drop)
     return chosen, wss
 
 
@@ -337,13 +345,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"crowdmap kmeans_cells  : {cm_time:9.3f} s  {cm_time * per_cell:8.3f} ms/cell  "
-        f"(every K = 1..{args.max_k}, + select_k; median of {args.repeat})"
+        f"(elbow rule in the core, stops at it; median of {args.repeat})"
     )
     print(
         f"crowdmap full mapper   : {map_time:9.3f} s  {map_time * per_cell:8.3f} ms/cell  "
         f"(CrowdMapper(...).fit(obs).flow_map(); median of {args.repeat})"
     )
-    print(f"speed-up (sklearn / crowdmap kmeans_cells+select_k): {sk_time_all / cm_time:8.1f}x")
+    print(f"speed-up (sklearn / crowdmap kmeans_cells)           : {sk_time_all / cm_time:8.1f}x")
     print(f"speed-up (sklearn / crowdmap full mapper)          : {sk_time_all / map_time:8.1f}x")
     print()
     scope = "all" if m == cells.n_cells else f"first {m}"

@@ -9,6 +9,8 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
+use crate::elbow::{choose_k, ElbowParams};
+
 /// Settings shared by every cell of a batch.
 #[derive(Clone, Copy, Debug)]
 pub struct KMeansParams {
@@ -20,13 +22,16 @@ pub struct KMeansParams {
     pub max_iter: usize,
 }
 
-/// The clusterings of one cell for every K.
+/// The clusterings of one cell for the K its elbow rule looked at.
 ///
 /// Index `k - 1` holds the clustering with `k` clusters; per-cluster slices have `max_k`
 /// entries of which the first `k` are used. Clusters are ordered by decreasing size.
 #[derive(Clone, Debug)]
 pub struct CellClustering {
-    /// Within-cluster sum of squares per K; NaN where K exceeds the number of points.
+    /// The K the elbow rule chose (0 for a cell without points).
+    pub k: usize,
+    /// Within-cluster sum of squares per K; NaN where K exceeds the number of points or
+    /// the rule stopped before it.
     pub wss: Vec<f64>,
     /// Cluster centres, `max_k * max_k` points: `[k - 1][j]`.
     pub centers: Vec<[f64; 2]>,
@@ -145,36 +150,55 @@ fn lloyd(
     }
 }
 
-/// Cluster one cell's points for every K in `1..=max_k`.
-pub fn cluster_cell(points: &[[f64; 2]], params: KMeansParams, seed: u64) -> CellClustering {
+/// The best of `n_init` k-means++ + Lloyd runs with `k` clusters (exact for `k == 1`).
+fn best_kmeans(
+    points: &[[f64; 2]],
+    k: usize,
+    params: KMeansParams,
+    rng: &mut Pcg64Mcg,
+) -> (f64, Vec<[f64; 2]>, Vec<usize>) {
+    let n = points.len();
+    if k == 1 {
+        let sum = points
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        let c = [sum[0] / n as f64, sum[1] / n as f64];
+        let wss = points.iter().map(|&p| sq_dist(p, c)).sum();
+        return (wss, vec![c], vec![0; n]);
+    }
+    let mut best: Option<(f64, Vec<[f64; 2]>, Vec<usize>)> = None;
+    for _ in 0..params.n_init.max(1) {
+        let run = lloyd(points, kmeanspp(points, k, rng), params.max_iter);
+        if best.as_ref().is_none_or(|b| run.0 < b.0) {
+            best = Some(run);
+        }
+    }
+    best.expect("n_init >= 1")
+}
+
+/// Cluster one cell's points for K = 1, 2, ... until `elbow` settles on K.
+///
+/// Clusterings for K beyond the last one the rule needed stay NaN / 0 in the output.
+pub fn cluster_cell(
+    points: &[[f64; 2]],
+    params: KMeansParams,
+    elbow: ElbowParams,
+    seed: u64,
+) -> CellClustering {
     let mk = params.max_k;
     let mut out = CellClustering {
+        k: 0,
         wss: vec![f64::NAN; mk],
         centers: vec![[f64::NAN; 2]; mk * mk],
         counts: vec![0; mk * mk],
         mean_norm: vec![f64::NAN; mk * mk],
     };
-    let n = points.len();
+    if points.is_empty() {
+        return out;
+    }
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
-    for k in 1..=mk.min(n) {
-        let (wss, centers, labels) = if k == 1 {
-            let mean = points
-                .iter()
-                .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
-            let c = [mean[0] / n as f64, mean[1] / n as f64];
-            let wss = points.iter().map(|&p| sq_dist(p, c)).sum();
-            (wss, vec![c], vec![0; n])
-        } else {
-            let mut best: Option<(f64, Vec<[f64; 2]>, Vec<usize>)> = None;
-            for _ in 0..params.n_init.max(1) {
-                let init = kmeanspp(points, k, &mut rng);
-                let run = lloyd(points, init, params.max_iter);
-                if best.as_ref().is_none_or(|b| run.0 < b.0) {
-                    best = Some(run);
-                }
-            }
-            best.expect("n_init >= 1")
-        };
+    out.k = choose_k(points.len(), mk, elbow, |k| {
+        let (wss, centers, labels) = best_kmeans(points, k, params, &mut rng);
         let mut counts = vec![0i64; k];
         let mut norms = vec![0.0f64; k];
         for (&j, &p) in labels.iter().zip(points) {
@@ -200,7 +224,8 @@ pub fn cluster_cell(points: &[[f64; 2]], params: KMeansParams, seed: u64) -> Cel
                 f64::NAN
             };
         }
-    }
+        wss
+    });
     out
 }
 
@@ -211,10 +236,11 @@ pub fn cluster_cells(
     offsets: &[usize],
     seeds: &[u64],
     params: KMeansParams,
+    elbow: ElbowParams,
 ) -> Vec<CellClustering> {
     (0..seeds.len())
         .into_par_iter()
-        .map(|c| cluster_cell(&points[offsets[c]..offsets[c + 1]], params, seeds[c]))
+        .map(|c| cluster_cell(&points[offsets[c]..offsets[c + 1]], params, elbow, seeds[c]))
         .collect()
 }
 
@@ -227,6 +253,11 @@ mod tests {
         n_init: 3,
         max_iter: 100,
     };
+    const ALL: ElbowParams = ElbowParams {
+        selection: crate::elbow::Selection::All,
+        wss_threshold: 0.5,
+        min_wss_drop: 0.3,
+    };
 
     #[test]
     fn two_separated_blobs_split_at_k2() {
@@ -236,7 +267,7 @@ mod tests {
             pts.push([1.0 + e, 0.0]);
             pts.push([-1.0 - e, 0.0]);
         }
-        let r = cluster_cell(&pts, PARAMS, 7);
+        let r = cluster_cell(&pts, PARAMS, ALL, 7);
         assert!(r.wss[0] > 30.0);
         assert!(r.wss[1] < 1e-2);
         assert_eq!(r.counts[3], 20);
@@ -246,7 +277,7 @@ mod tests {
     #[test]
     fn k_above_n_is_nan() {
         let pts = [[0.0, 1.0], [1.0, 0.0]];
-        let r = cluster_cell(&pts, PARAMS, 1);
+        let r = cluster_cell(&pts, PARAMS, ALL, 1);
         assert!(r.wss[1].abs() < 1e-12);
         assert!(r.wss[2].is_nan());
     }
@@ -256,8 +287,8 @@ mod tests {
         let pts: Vec<[f64; 2]> = (0..50)
             .map(|i| [((i * 37) % 11) as f64, ((i * 17) % 7) as f64])
             .collect();
-        let a = cluster_cell(&pts, PARAMS, 42);
-        let b = cluster_cell(&pts, PARAMS, 42);
+        let a = cluster_cell(&pts, PARAMS, ALL, 42);
+        let b = cluster_cell(&pts, PARAMS, ALL, 42);
         assert_eq!(a.wss, b.wss);
         assert_eq!(a.counts, b.counts);
     }

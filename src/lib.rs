@@ -2,12 +2,16 @@
 //! inputs before calling here; the checks below guard only what would otherwise panic.
 
 use numpy::ndarray::{Array2, Array3, Array4};
-use numpy::{IntoPyArray, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+pub mod elbow;
 pub mod kmeans;
 
+use elbow::{choose_k, ElbowParams, Selection};
 use kmeans::{cluster_cells, KMeansParams};
 
 type ClusterOutput<'py> = (
@@ -15,13 +19,45 @@ type ClusterOutput<'py> = (
     Bound<'py, PyArray4<f64>>,
     Bound<'py, PyArray3<i64>>,
     Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray1<i64>>,
 );
 
-/// Cluster many cells' 2-D points with K-means for every K in 1..=max_k.
+fn elbow_params(
+    selection: Option<&str>,
+    wss_threshold: f64,
+    min_wss_drop: f64,
+) -> PyResult<ElbowParams> {
+    let selection = Selection::parse(selection).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "selection: expected None, 'mean', 'paper' or 'bic', got {selection:?}"
+        ))
+    })?;
+    if !(wss_threshold.is_finite() && wss_threshold > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "wss_threshold: expected a positive number, got {wss_threshold}"
+        )));
+    }
+    if !(0.0..1.0).contains(&min_wss_drop) {
+        return Err(PyValueError::new_err(format!(
+            "min_wss_drop: expected a fraction in [0, 1), got {min_wss_drop}"
+        )));
+    }
+    Ok(ElbowParams {
+        selection,
+        wss_threshold,
+        min_wss_drop,
+    })
+}
+
+/// Cluster many cells' 2-D points with K-means for K = 1, 2, ... and choose K per cell.
 ///
 /// See `python/crowdmap/_core.pyi` for the full contract.
 #[pyfunction]
-#[pyo3(signature = (points, offsets, seeds, max_k, n_init=3, max_iter=100))]
+#[pyo3(signature = (
+    points, offsets, seeds, max_k, n_init=3, max_iter=100,
+    selection=None, wss_threshold=0.5, min_wss_drop=0.3,
+))]
+#[allow(clippy::too_many_arguments)] // mirrors the Python keyword arguments one to one
 fn kmeans_cells<'py>(
     py: Python<'py>,
     points: PyReadonlyArray2<'py, f64>,
@@ -30,7 +66,11 @@ fn kmeans_cells<'py>(
     max_k: usize,
     n_init: usize,
     max_iter: usize,
+    selection: Option<&str>,
+    wss_threshold: f64,
+    min_wss_drop: f64,
 ) -> PyResult<ClusterOutput<'py>> {
+    let elbow = elbow_params(selection, wss_threshold, min_wss_drop)?;
     let pts = points.as_array();
     if pts.ncols() != 2 {
         return Err(PyValueError::new_err(format!(
@@ -82,13 +122,14 @@ fn kmeans_cells<'py>(
         max_iter,
     };
     // The clustering touches only Rust-owned copies, so the GIL can be released.
-    let cells = py.detach(|| cluster_cells(&flat, &offsets_usize, &seeds, params));
+    let cells = py.detach(|| cluster_cells(&flat, &offsets_usize, &seeds, params, elbow));
 
     let n_cells = cells.len();
     let mut wss = Array2::<f64>::from_elem((n_cells, max_k), f64::NAN);
     let mut centers = Array4::<f64>::from_elem((n_cells, max_k, max_k, 2), f64::NAN);
     let mut counts = Array3::<i64>::zeros((n_cells, max_k, max_k));
     let mut norms = Array3::<f64>::from_elem((n_cells, max_k, max_k), f64::NAN);
+    let chosen: Vec<i64> = cells.iter().map(|cell| cell.k as i64).collect();
     for (c, cell) in cells.iter().enumerate() {
         for k in 0..max_k {
             wss[[c, k]] = cell.wss[k];
@@ -106,12 +147,48 @@ fn kmeans_cells<'py>(
         centers.into_pyarray(py),
         counts.into_pyarray(py),
         norms.into_pyarray(py),
+        chosen.into_pyarray(py),
     ))
+}
+
+/// Apply an elbow rule to precomputed WSS values (see `_core.pyi`).
+#[pyfunction]
+#[pyo3(signature = (wss, n, selection="mean", wss_threshold=0.5, min_wss_drop=0.3))]
+fn select_k<'py>(
+    py: Python<'py>,
+    wss: PyReadonlyArray2<'py, f64>,
+    n: PyReadonlyArray1<'py, i64>,
+    selection: Option<&str>,
+    wss_threshold: f64,
+    min_wss_drop: f64,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    let elbow = elbow_params(selection, wss_threshold, min_wss_drop)?;
+    let wss = wss.as_array();
+    let n = n.as_array();
+    if n.len() != wss.nrows() || wss.ncols() == 0 {
+        return Err(PyValueError::new_err(format!(
+            "wss, n: expected shapes (C, max_k >= 1) and (C,), got ({}, {}) and ({},)",
+            wss.nrows(),
+            wss.ncols(),
+            n.len()
+        )));
+    }
+    let mut out = Vec::with_capacity(n.len());
+    for (row, &count) in wss.rows().into_iter().zip(n.iter()) {
+        if count < 1 {
+            return Err(PyValueError::new_err(format!(
+                "n: every cell needs at least one observation, got {count}"
+            )));
+        }
+        out.push(choose_k(count as usize, row.len(), elbow, |k| row[k - 1]) as i64);
+    }
+    Ok(out.into_pyarray(py))
 }
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kmeans_cells, m)?)?;
+    m.add_function(wrap_pyfunction!(select_k, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

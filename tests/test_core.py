@@ -43,8 +43,48 @@ def result(cells):
     return _core.kmeans_cells(points, offsets, SEEDS, MAX_K, 3, 100)
 
 
+def test_without_selection_every_k_is_computed_and_the_largest_reported(result, cells):
+    *_, k = result
+    assert k.dtype == np.int64
+    np.testing.assert_array_equal(k, [min(MAX_K, pts.shape[0]) for pts in cells])
+
+
+def test_elbow_rule_stops_early_and_agrees_with_select_k(cells):
+    points, offsets = batch(cells)
+    full = _core.kmeans_cells(points, offsets, SEEDS, MAX_K, 3, 100)
+    n = np.diff(offsets)
+    busy = n > 0
+    for selection in ("mean", "paper", "bic"):
+        wss, _, counts, _, k = _core.kmeans_cells(
+            points, offsets, SEEDS, MAX_K, 3, 100, selection=selection
+        )
+        np.testing.assert_array_equal(k[~busy], 0)
+        np.testing.assert_array_equal(
+            k[busy], _core.select_k(full[0][busy], n[busy], selection)
+        )
+        for i, ki in enumerate(k):
+            # Every K up to the chosen one is identical to the full run ...
+            np.testing.assert_array_equal(wss[i, :ki], full[0][i, :ki])
+            np.testing.assert_array_equal(counts[i, :ki], full[2][i, :ki])
+            # ... and a threshold rule looks at most one K further.
+            if selection != "bic":
+                assert np.all(np.isnan(wss[i, ki + 1 :]))
+
+
+def test_select_k_rules_on_hand_made_wss():
+    wss = np.array([[40.0, 8.0, 7.0], [40.0, 35.0, 1.0], [40.0, 8.0, 0.4], [3.0, 0.0, np.nan]])
+    n = np.array([20, 20, 20, 2])
+    np.testing.assert_array_equal(_core.select_k(wss, n, "mean"), [2, 1, 2, 2])
+    np.testing.assert_array_equal(_core.select_k(wss, n, "paper"), [2, 1, 3, 2])
+    np.testing.assert_array_equal(_core.select_k(wss, n, None), [3, 3, 3, 2])
+    with pytest.raises(ValueError, match="selection"):
+        _core.select_k(wss, n, "elbow")
+    with pytest.raises(ValueError, match="n"):
+        _core.select_k(wss, np.array([20, 20, 20, 0]), "mean")
+
+
 def test_shapes_and_dtypes(result, cells):
-    wss, centers, counts, mean_norm = result
+    wss, centers, counts, mean_norm, _ = result
     c = len(cells)
     assert wss.shape == (c, MAX_K) and wss.dtype == np.float64
     assert centers.shape == (c, MAX_K, MAX_K, 2) and centers.dtype == np.float64
@@ -53,7 +93,7 @@ def test_shapes_and_dtypes(result, cells):
 
 
 def test_nan_where_k_exceeds_points(result, cells):
-    wss, centers, counts, mean_norm = result
+    wss, centers, counts, mean_norm, _ = result
     for i, pts in enumerate(cells):
         n = pts.shape[0]
         for k in range(1, MAX_K + 1):
@@ -71,7 +111,7 @@ def test_nan_where_k_exceeds_points(result, cells):
 
 
 def test_counts_sum_to_n_and_are_ordered(result, cells):
-    _, _, counts, _ = result
+    _, _, counts, _, _ = result
     for i, pts in enumerate(cells):
         n = pts.shape[0]
         for k in range(1, min(n, MAX_K) + 1):
@@ -82,7 +122,7 @@ def test_counts_sum_to_n_and_are_ordered(result, cells):
 
 
 def test_k1_is_the_mean(result, cells):
-    wss, centers, counts, mean_norm = result
+    wss, centers, counts, mean_norm, _ = result
     for i, pts in enumerate(cells):
         if pts.shape[0] == 0:
             continue
@@ -96,7 +136,7 @@ def test_k1_is_the_mean(result, cells):
 def test_wss_is_that_of_the_nearest_centre_assignment(result, cells):
     # For each K the WSS is that of assigning every point to its nearest returned centre, and
     # never above the K = 1 spread.
-    wss, centers, _, _ = result
+    wss, centers, _, _, _ = result
     for i, pts in enumerate(cells):
         for k in range(2, min(pts.shape[0], MAX_K) + 1):
             ctr = centers[i, k - 1, :k]
@@ -106,7 +146,7 @@ def test_wss_is_that_of_the_nearest_centre_assignment(result, cells):
 
 
 def test_separated_blobs_are_found(result):
-    wss, centers, counts, mean_norm = result
+    wss, centers, counts, mean_norm, _ = result
     np.testing.assert_array_equal(counts[0, 1, :2], [30, 20])
     np.testing.assert_allclose(centers[0, 1, 0], [1.2, 0.0], atol=0.05)
     np.testing.assert_allclose(centers[0, 1, 1], [-1.2, 0.0], atol=0.05)
@@ -151,9 +191,9 @@ def test_seed_changes_only_that_cell(cells):
 
 def test_defaults_and_empty_batch():
     p, o = batch([np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])])
-    wss, centers, counts, _ = _core.kmeans_cells(p, o, np.array([0], np.uint64), 2)
+    wss, centers, counts, _, _ = _core.kmeans_cells(p, o, np.array([0], np.uint64), 2)
     assert wss.shape == (1, 2) and counts[0, 1].sum() == 3
-    wss, centers, counts, mean_norm = _core.kmeans_cells(
+    wss, centers, counts, mean_norm, _ = _core.kmeans_cells(
         np.empty((0, 2)), np.zeros(1, np.int64), np.empty(0, np.uint64), 3
     )
     assert wss.shape == (0, 3) and centers.shape == (0, 3, 3, 2) and counts.shape == (0, 3, 3)

@@ -12,14 +12,27 @@ def kmeans_cells(
     max_k: int,
     n_init: int = 3,
     max_iter: int = 100,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
-    """Cluster many cells' 2-D points with K-means for every K in 1..max_k, in parallel.
+    selection: str | None = None,
+    wss_threshold: float = 0.5,
+    min_wss_drop: float = 0.3,
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.int64],
+    NDArray[np.float64],
+    NDArray[np.int64],
+]:
+    """Cluster many cells' 2-D points with K-means for K = 1, 2, ... and choose K, in parallel.
 
     Cell ``c`` owns ``points[offsets[c]:offsets[c + 1]]``. For K >= 2, each of ``n_init``
     restarts seeds with k-means++ and runs at most ``max_iter`` Lloyd iterations; the
-    restart with the lowest within-cluster sum of squares is kept. Each cell draws from its
-    own generator seeded with ``seeds[c]``, so a cell's result does not depend on the other
-    cells in the batch or on thread scheduling.
+    restart with the lowest within-cluster sum of squares (WSS) is kept. Each cell draws
+    from its own generator seeded with ``seeds[c]``, so a cell's result does not depend on
+    the other cells in the batch or on thread scheduling.
+
+    K grows from 1 until the elbow rule ``selection`` settles (see `select_k`): ``"mean"``
+    and ``"paper"`` stop at the first K they accept, ``"bic"`` needs every K, and ``None``
+    computes every K and reports the largest.
 
     Parameters
     ----------
@@ -33,21 +46,45 @@ def kmeans_cells(
         Largest K, >= 1.
     n_init, max_iter
         Restarts per K and Lloyd iterations per restart, >= 1.
+    selection, wss_threshold, min_wss_drop
+        The elbow rule, as in `select_k`.
 
     Returns
     -------
     wss : shape (C, max_k)
-        Within-cluster sum of squares for K = 1..max_k (index K - 1); NaN where K exceeds
-        the cell's number of points.
+        WSS for K = 1..max_k (index K - 1); NaN where K exceeds the cell's number of points
+        or the rule stopped before reaching it.
     centers : shape (C, max_k, max_k, 2)
         ``centers[c, K - 1, j]`` is cluster j's centre for K clusters; NaN for j >= K.
     counts : shape (C, max_k, max_k), int64
         Points per cluster, likewise; clusters are ordered by decreasing count.
     mean_norm : shape (C, max_k, max_k)
         Mean Euclidean norm of each cluster's points (for velocity vectors: mean speed).
+    k : shape (C,), int64
+        The chosen K per cell (0 for a cell without points).
 
     Raises
     ------
     ValueError
-        If shapes or offsets are inconsistent or a count parameter is 0.
+        If shapes or offsets are inconsistent, a count parameter is 0 or a rule parameter
+        is out of range.
+    """
+
+def select_k(
+    wss: NDArray[np.float64],
+    n: NDArray[np.int64],
+    selection: str | None = "mean",
+    wss_threshold: float = 0.5,
+    min_wss_drop: float = 0.3,
+) -> NDArray[np.int64]:
+    """Apply an elbow rule to precomputed WSS values, shape (C, max_k), for cells of n points.
+
+    ``"mean"``: the first K whose WSS / n is below ``wss_threshold``; ``"paper"``: the same
+    on the absolute WSS. For both, K >= 2 whose score is not at least ``min_wss_drop``
+    below that of K - 1 is rejected and K - 1 kept. ``"bic"``: the K minimising
+    2n ln(max(WSS / 2n, 1e-4)) + 3K ln n. ``None``: the largest K. K never exceeds n.
+
+    Returns
+    -------
+    ndarray of int64, shape (C,)
     """

@@ -38,9 +38,6 @@ SELECTIONS = ("mean", "paper", "bic")
 #: Direction models `CrowdMapper` accepts for ``directions``.
 DIRECTIONS = ("continuous", "8")
 
-# Variance floor for the BIC rule, (m/s)^2: keeps log(0) away from duplicated points.
-_BIC_VARIANCE_FLOOR = 1e-4
-
 
 @dataclass
 class _Cell:
@@ -214,11 +211,15 @@ class CrowdMapper:
 
         speed = obs[:, 2] / self.dt
         velocity = np.column_stack((speed * np.cos(obs[:, 3]), speed * np.sin(obs[:, 3])))
-        keys, inverse = np.unique(np.column_stack((rows, cols)), axis=0, return_inverse=True)
-        order = np.argsort(inverse.ravel(), kind="stable")
-        bounds = np.searchsorted(inverse.ravel()[order], np.arange(keys.shape[0] + 1))
+        # Group by cell through one int64 code per observation (np.unique on rows is slow).
+        r0, c0 = rows.min(), cols.min()
+        code = (rows - r0) * (cols.max() - c0 + 1) + (cols - c0)
+        order = np.argsort(code, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(code[order]) != 0])
+        bounds = np.r_[starts, order.size]
         cap = self.max_samples_per_cell
-        for c, (r, q) in enumerate(keys):
+        for c, first in enumerate(order[starts]):
+            r, q = rows[first], cols[first]
             members = order[bounds[c] : bounds[c + 1]]
             cell = self._cells.setdefault((int(r), int(q)), _Cell())
             cell.count += members.size
@@ -320,11 +321,17 @@ class CrowdMapper:
         offsets[1:] = np.cumsum([s.shape[0] for s in samples])
         keys = np.array(busy, dtype=np.int64)
         seeds = _cell_seeds(self.seed, keys)
-        wss, centers, counts, mean_speed = _core.kmeans_cells(
-            np.concatenate(samples), offsets, seeds, self.max_clusters, self.n_init, self.max_iter
+        _, centers, counts, mean_speed, chosen = _core.kmeans_cells(
+            np.concatenate(samples),
+            offsets,
+            seeds,
+            self.max_clusters,
+            n_init=self.n_init,
+            max_iter=self.max_iter,
+            selection=self.selection,
+            wss_threshold=self.wss_threshold,
+            min_wss_drop=self.min_wss_drop,
         )
-        n = np.diff(offsets)
-        chosen = select_k(wss, n, self.selection, self.wss_threshold, self.min_wss_drop)
         for i, key in enumerate(busy):
             k = chosen[i]
             modes = _modes(centers[i, k - 1, :k], counts[i, k - 1, :k], mean_speed[i, k - 1, :k])
@@ -358,54 +365,40 @@ class CrowdMapper:
 
 
 def select_k(
-    wss: NDArray[np.float64],
-    n: NDArray[np.int64],
+    wss: ArrayLike,
+    n: ArrayLike,
     selection: str = "mean",
     wss_threshold: float = 0.5,
     min_wss_drop: float = 0.3,
 ) -> NDArray[np.int64]:
-    """Choose the number of clusters per cell with an elbow rule.
+    """Choose the number of clusters per cell with an elbow rule, from precomputed WSS.
+
+    This is the rule `CrowdMapper` applies inside the Rust core while it clusters (where it
+    stops at the chosen K); use it to apply the same rule to WSS values found elsewhere.
 
     Parameters
     ----------
     wss
         Shape (C, max_k): within-cluster sum of squares of the best K-means for
-        K = 1..max_k, (m/s)²; NaN where K exceeds the cell's observations.
+        K = 1..max_k, (m/s)²; entries beyond a cell's number of observations are ignored,
+        all others must be present.
     n
-        Shape (C,): observations per cell.
+        Shape (C,): observations per cell, >= 1.
     selection, wss_threshold, min_wss_drop
         As in `CrowdMapper`.
 
     Returns
     -------
     ndarray of int64, shape (C,)
-        The chosen K per cell, in 1..max_k.
+        The chosen K per cell, in 1..min(max_k, n).
     """
-    wss = np.asarray(wss, dtype=np.float64)
-    n = np.asarray(n, dtype=np.float64)
-    n_cells, max_k = wss.shape
-    if selection == "bic":
-        ks = np.arange(1, max_k + 1)
-        variance = np.maximum(wss / (2 * n[:, None]), _BIC_VARIANCE_FLOOR)
-        # Isotropic Gaussian mixture in 2-D: 2K means, K - 1 weights, one variance.
-        n_params = 3 * ks
-        bic = 2 * n[:, None] * np.log(variance) + n_params * np.log(n[:, None])
-        bic[np.isnan(wss)] = np.inf
-        return (np.argmin(bic, axis=1) + 1).astype(np.int64)
-    score = wss / n[:, None] if selection == "mean" else wss
-    chosen = np.zeros(n_cells, dtype=np.int64)
-    for k in range(1, max_k + 1):
-        open_ = chosen == 0
-        s = score[:, k - 1]
-        unavailable = open_ & np.isnan(s)
-        chosen[unavailable] = k - 1
-        if k > 1:
-            flat = open_ & ~unavailable & (s > (1 - min_wss_drop) * score[:, k - 2])
-            chosen[flat] = k - 1
-        done = (chosen == 0) & (s < wss_threshold)
-        chosen[done] = k
-    chosen[chosen == 0] = max_k
-    return chosen
+    if selection not in SELECTIONS:
+        raise InputError(f"selection: expected one of {', '.join(SELECTIONS)}, got {selection!r}")
+    w = np.ascontiguousarray(wss, dtype=np.float64)
+    if w.ndim != 2:
+        raise InputError(f"wss: expected shape (C, max_k), got {w.shape}")
+    counts = np.ascontiguousarray(n, dtype=np.int64)
+    return _core.select_k(w, counts, selection, float(wss_threshold), float(min_wss_drop))
 
 
 def _modes(
