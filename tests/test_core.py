@@ -59,9 +59,7 @@ def test_elbow_rule_stops_early_and_agrees_with_select_k(cells):
             points, offsets, SEEDS, MAX_K, 3, 100, selection=selection
         )
         np.testing.assert_array_equal(k[~busy], 0)
-        np.testing.assert_array_equal(
-            k[busy], _core.select_k(full[0][busy], n[busy], selection)
-        )
+        np.testing.assert_array_equal(k[busy], _core.select_k(full[0][busy], n[busy], selection))
         for i, ki in enumerate(k):
             # Every K up to the chosen one is identical to the full run ...
             np.testing.assert_array_equal(wss[i, :ki], full[0][i, :ki])

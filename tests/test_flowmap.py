@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import struct
 import tempfile
 import zipfile
@@ -10,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from crowdmap import FlowMap, Grid, InputError
+from crowdmap import CrowdMapper, FlowMap, Grid, InputError, observations_from_tracks
+from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.flowmap import FORMAT_VERSION
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -414,3 +416,11 @@ def test_to_ros_map_suffix_and_no_temp_files(tmp_path: Path):
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["floor.pgm", "floor.yaml"]
     img = read_pgm(pgm)
     np.testing.assert_array_equal(img, np.where(fm.cell_count > 0, 254, 205)[::-1])
+
+
+def test_saved_file_gets_ordinary_permissions(tmp_path):
+    obs = observations_from_tracks(two_lane_corridor(n_pedestrians=20))
+    path = CrowdMapper().fit(obs).flow_map().save(tmp_path / "m.npz")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
