@@ -1,0 +1,91 @@
+"""The crowdmap command: runs as a user would, through its real entry point."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from crowdmap import FlowMap
+
+
+def crowdmap(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """Run ``crowdmap ARGS`` in a fresh interpreter, as the installed script does."""
+    code = "from crowdmap.cli import main; main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=120,
+    )
+
+
+def test_help_explains_options_with_units():
+    out = crowdmap("map", "--help").stdout
+    for option, unit in [("--resolution", "m."), ("--dt", "s."), ("--min-speed", "m/s")]:
+        assert option in out and unit in out
+    assert "evaluate-map" in crowdmap("--help").stdout
+
+
+def test_map_without_data_uses_the_synthetic_corridor(tmp_path):
+    result = crowdmap("map", "--out", "m.npz", "--plot", "m.png", "--ros", "m.pgm", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "synthetic two-lane corridor" in result.stdout
+    flow_map = FlowMap.load(tmp_path / "m.npz")
+    assert np.sum(flow_map.n_modes > 0) > 40
+    assert (tmp_path / "m.png").stat().st_size > 10_000
+    assert (tmp_path / "m.pgm").is_file() and (tmp_path / "m.yaml").is_file()
+
+
+def test_map_and_evaluate_on_a_real_recording(tmp_path, eth_ucy_scene: Callable[[str], Path]):
+    folder = eth_ucy_scene("zara01").parent
+    made = crowdmap(
+        "map", folder, "--until", "216", "--out", tmp_path / "z.npz", "--plot", tmp_path / "z.png"
+    )
+    assert made.returncode == 0, made.stderr
+    result = crowdmap("evaluate-map", tmp_path / "z.npz", folder, "--from", "216", "--json")
+    assert result.returncode == 0, result.stderr
+    scores = json.loads(result.stdout)
+    for key in ("q_hat", "q", "coverage", "n_observations", "mean_directions", "n_slow"):
+        assert key in scores
+    assert 0.5 < scores["q"] < scores["q_hat"] <= 1.0
+    assert scores["n_observations"] > 500
+    meta = FlowMap.load(tmp_path / "z.npz").meta
+    assert meta["sources"] == [str(folder / "obsmat.txt")]
+
+
+@pytest.mark.parametrize(
+    ("content", "args", "expected"),
+    [
+        ("1 2 3\n", (), ":1: expected 8 columns"),
+        ("", (), "no data rows"),
+        ("1 1 0 0\n", ("--format", "fidxy"), "frame rate"),
+        ("1 1 nan 0 0 0 0 0\n", (), ":1: expected finite numbers"),
+        ("10 1 0 0 0 0 0 0\n0 1 1 0 0 0 0 0\n", (), ":2: time goes backwards"),
+    ],
+)
+def test_bad_input_is_one_line_without_traceback(tmp_path, content, args, expected):
+    data = tmp_path / "data.txt"
+    data.write_text(content)
+    result = crowdmap("map", data, "--out", tmp_path / "m.npz", *args)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0] and str(data) in lines[0]
+
+
+def test_bad_options_and_missing_files_are_user_errors(tmp_path):
+    for args in [
+        ("map", "--resolution", "-1", "--out", tmp_path / "m.npz"),
+        ("map", tmp_path / "missing.txt"),
+        ("evaluate-map", tmp_path / "missing.npz", tmp_path),
+        ("map", "--format", "csv"),
+    ]:
+        result = crowdmap(*args)
+        assert result.returncode == 2, args
+        assert "Traceback" not in result.stderr, args

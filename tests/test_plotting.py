@@ -1,0 +1,62 @@
+"""Figures: they draw what the map holds, headless, over a camera frame when asked."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from crowdmap import CrowdMapper, InputError, observations_from_tracks
+from crowdmap.datasets.synthetic import two_lane_corridor
+from crowdmap.metrics import map_quality
+from crowdmap.plotting import plot_flow_map, plot_loss_heatmap, read_homography, warp_to_world
+from matplotlib.figure import Figure
+
+
+@pytest.fixture(scope="module")
+def corridor_map():
+    obs = observations_from_tracks(two_lane_corridor(n_pedestrians=120))
+    return CrowdMapper(extent=(0, 0, 20, 3)).fit(obs).flow_map()
+
+
+def test_flow_map_figure_has_one_arrow_per_mode(corridor_map, tmp_path):
+    for length in ("weight", "speed"):
+        fig = plot_flow_map(corridor_map, arrow_length=length)
+        assert isinstance(fig, Figure)
+        quiver = next(c for c in fig.axes[0].collections if hasattr(c, "U"))
+        assert quiver.U.size == int(corridor_map.n_modes.sum())
+        fig.savefig(tmp_path / f"{length}.png")
+        assert (tmp_path / f"{length}.png").stat().st_size > 5_000
+
+
+def test_warp_to_world_places_pixels_by_the_homography():
+    # 10 x 20 image; H maps (row, col, 1) to the pixel centre's world (x, y) =
+    # ((col + 0.5) / 10, (row + 0.5) / 10), so raster cells of 0.1 m line up with pixels.
+    image = np.zeros((10, 20))
+    image[2, 15] = 1.0
+    h = np.array([[0.0, 0.1, 0.05], [0.1, 0.0, 0.05], [0.0, 0.0, 1.0]])
+    raster = warp_to_world(image, h, (0.0, 0.0, 2.0, 1.0), pixels=20)
+    rows, cols = np.nonzero(raster == 1.0)
+    # World (1.55, 0.25): column 15 of 20 along x, row 2 of 10 along y (row 0 = south).
+    assert list(zip(rows, cols, strict=True)) == [(2, 15)]
+
+
+def test_background_needs_a_homography(corridor_map):
+    with pytest.raises(InputError, match="both"):
+        plot_flow_map(corridor_map, background=np.zeros((4, 4)))
+
+
+def test_read_homography_rejects_bad_files(tmp_path):
+    bad = tmp_path / "H.txt"
+    bad.write_text("1 0\n0 1\n")
+    with pytest.raises(InputError, match="3x3"):
+        read_homography(bad)
+    bad.write_text("0 0 0\n0 0 0\n0 0 0\n")
+    with pytest.raises(InputError, match="singular"):
+        read_homography(bad)
+
+
+def test_loss_heatmap(corridor_map):
+    _, loss = map_quality(corridor_map, corridor_map)
+    fig = plot_loss_heatmap(loss, corridor_map.grid)
+    assert isinstance(fig, Figure)
+    with pytest.raises(InputError, match="shape"):
+        plot_loss_heatmap(loss[:1], corridor_map.grid)
