@@ -1,0 +1,72 @@
+name: conference
+description: >-
+  A 100 x 50 m conference venue: two exhibition halls with nine booths each, joined by a
+  10 m north-south corridor through four doors. Visitors tour each hall; a sparse stream
+  walks between the halls through the corridor, keeping right. 0.045 pedestrians per
+  square metre (225 people), as in the paper's Conference Venue scene.
+bounds: [0, 0, 100, 50]
+walls:
+  - [[0, 0], [100, 0], [100, 50], [0, 50], [0, 0]]
+  # Corridor walls with doors at y 8-12 and 38-42 on both sides.
+  - [[45, 0], [45, 8]]
+  - [[45, 12], [45, 38]]
+  - [[45, 42], [45, 50]]
+  - [[55, 0], [55, 8]]
+  - [[55, 12], [55, 38]]
+  - [[55, 42], [55, 50]]
+obstacles:
+  - {name: booth-a1, polygon: [[8, 8], [12, 8], [12, 11], [8, 11], [8, 8]]}
+  - {name: booth-a2, polygon: [[19, 8], [23, 8], [23, 11], [19, 11], [19, 8]]}
+  - {name: booth-a3, polygon: [[30, 8], [34, 8], [34, 11], [30, 11], [30, 8]]}
+  - {name: booth-a4, polygon: [[8, 22], [12, 22], [12, 25], [8, 25], [8, 22]]}
+  - {name: booth-a5, polygon: [[19, 22], [23, 22], [23, 25], [19, 25], [19, 22]]}
+  - {name: booth-a6, polygon: [[30, 22], [34, 22], [34, 25], [30, 25], [30, 22]]}
+  - {name: booth-a7, polygon: [[8, 36], [12, 36], [12, 39], [8, 39], [8, 36]]}
+  - {name: booth-a8, polygon: [[19, 36], [23, 36], [23, 39], [19, 39], [19, 36]]}
+  - {name: booth-a9, polygon: [[30, 36], [34, 36], [34, 39], [30, 39], [30, 36]]}
+  - {name: booth-b1, polygon: [[63, 8], [67, 8], [67, 11], [63, 11], [63, 8]]}
+  - {name: booth-b2, polygon: [[74, 8], [78, 8], [78, 11], [74, 11], [74, 8]]}
+  - {name: booth-b3, polygon: [[85, 8], [89, 8], [89, 11], [85, 11], [85, 8]]}
+  - {name: booth-b4, polygon: [[63, 22], [67, 22], [67, 25], [63, 25], [63, 22]]}
+  - {name: booth-b5, polygon: [[74, 22], [78, 22], [78, 25], [74, 25], [74, 22]]}
+  - {name: booth-b6, polygon: [[85, 22], [89, 22], [89, 25], [85, 25], [85, 22]]}
+  - {name: booth-b7, polygon: [[63, 36], [67, 36], [67, 39], [63, 39], [63, 36]]}
+  - {name: booth-b8, polygon: [[74, 36], [78, 36], [78, 39], [74, 39], [74, 36]]}
+  - {name: booth-b9, polygon: [[85, 36], [89, 36], [89, 39], [85, 39], [85, 36]]}
+pedestrians:
+  - name: visitors-hall-a
+    count: 70
+    route:
+      # A serpentine tour between the booth rows, back along the west wall.
+      loop: [[5, 5], [40, 5], [40, 17], [5, 17], [5, 30], [40, 30], [40, 45], [5, 45]]
+      width: 2
+  - name: visitors-hall-b
+    count: 70
+    route:
+      loop: [[60, 5], [95, 5], [95, 17], [60, 17], [60, 30], [95, 30], [95, 45], [60, 45]]
+      width: 2
+  - name: hall-a-to-b
+    count: 42
+    route:
+      sources: [{center: [40, 40], size: [3, 3]}]
+      via: [[45, 40], [50, 37], [50, 13], [55, 10]]
+      sinks: [{center: [60, 10], size: [3, 3]}]
+      width: 1
+      keep_right: 1
+  - name: hall-b-to-a
+    count: 43
+    route:
+      sources: [{center: [60, 10], size: [3, 3]}]
+      via: [[55, 10], [50, 13], [50, 37], [45, 40]]
+      sinks: [{center: [40, 40], size: [3, 3]}]
+      width: 1
+      keep_right: 1
+robot:
+  radius: 0.2
+  max_speed: 0.7
+  starts: [[5, 5, 0], [50, 25, 1.5708], [95, 45, 3.1416]]
+  tasks:
+    - {start: [5, 5, 0], goal: [95, 45]}
+    - {start: [40, 45, 0], goal: [60, 5]}
+    - {start: [50, 3, 1.5708], goal: [50, 47]}
+  patrol: [[5, 5], [40, 5], [40, 40], [50, 37], [50, 13], [60, 10], [95, 5], [95, 45], [60, 45], [55, 40], [50, 37], [50, 13], [45, 10], [5, 10]]
