@@ -35,8 +35,9 @@ keys are errors):
 
 `load_scene` validates all of it and checks the geometry: closed, simple polygons; every
 point inside the bounds; no route leg, start, goal, source or sink inside an obstacle (with
-the walker's radius), no route leg through a wall; and a crowd that fits in the free area. Errors name the file and the
-field, for example ``fountain.yaml: pedestrians[1].route.loop[3]: inside obstacle 'fountain'``.
+the walker's radius); no route leg through a wall; and a crowd that fits in the free area.
+Errors name the file and the field, for example
+``fountain.yaml: pedestrians[1].route.loop[3]: point [25, 25] is inside obstacle 'fountain'``.
 """
 
 from __future__ import annotations
