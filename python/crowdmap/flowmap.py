@@ -27,10 +27,6 @@ array               shape, dtype         meaning
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -39,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap._files import atomic_write, read_npz
 from crowdmap.errors import InputError, file_error
 from crowdmap.grid import Grid
 
@@ -167,7 +164,7 @@ class FlowMap:
             "cell_count": self.cell_count,
             "meta": np.str_(json.dumps(self.meta, sort_keys=True)),
         }
-        _atomic_write(p, lambda f: np.savez_compressed(f, **arrays))
+        atomic_write(p, lambda f: np.savez_compressed(f, **arrays))
         return p
 
     @classmethod
@@ -181,10 +178,8 @@ class FlowMap:
             format version, a missing array or inconsistent shapes.
         """
         p = Path(path)
-        if not p.is_file():
-            raise file_error(p, None, "no such map file")
         try:
-            data = _read_npz(p)
+            data = read_npz(p, _ARRAYS, FORMAT_VERSION, "crowdmap flow map")
             grid = Grid(tuple(data["origin"]), float(data["resolution"]), tuple(data["shape"]))
             return cls(
                 grid,
@@ -226,7 +221,7 @@ class FlowMap:
         rows, cols = self.grid.shape
         img = np.where(self.cell_count > 0, _PGM_FREE, _PGM_UNKNOWN).astype(np.uint8)[::-1]
         header = f"P5\n# crowdmap traversability\n{cols} {rows}\n255\n".encode("ascii")
-        _atomic_write(pgm, lambda f: f.write(header + img.tobytes()))
+        atomic_write(pgm, lambda f: f.write(header + img.tobytes()))
         x0, y0 = self.grid.origin
         text = (
             f"image: {pgm.name}\n"
@@ -237,55 +232,5 @@ class FlowMap:
             f"occupied_thresh: 0.65\n"
             f"free_thresh: 0.196\n"
         )
-        _atomic_write(yaml, lambda f: f.write(text.encode("utf-8")))
+        atomic_write(yaml, lambda f: f.write(text.encode("utf-8")))
         return pgm, yaml
-
-
-def _read_npz(p: Path) -> dict[str, NDArray[Any]]:
-    """All arrays of a version-1 map file, checked for presence and version."""
-    try:
-        with np.load(p, allow_pickle=False) as npz:
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise file_error(p, None, "not a crowdmap flow map: expected an .npz archive")
-            missing = [name for name in _ARRAYS if name not in npz.files]
-            if "format_version" not in missing:
-                version = npz["format_version"]
-                if version.shape != () or int(version) != FORMAT_VERSION:
-                    raise file_error(
-                        p, None, f"format_version {version}; this crowdmap reads {FORMAT_VERSION}"
-                    )
-            if missing:
-                raise file_error(p, None, f"not a crowdmap flow map: missing {', '.join(missing)}")
-            return {name: npz[name] for name in _ARRAYS}
-    except InputError:
-        raise
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
-        raise file_error(p, None, f"not a readable .npz flow map ({exc})") from None
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    """Call ``write(binary_file)`` on a temp file beside `path`, then rename it over `path`.
-
-    Raises
-    ------
-    InputError
-        Naming `path`, if it cannot be written (missing permission, no such folder...).
-    """
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise file_error(path, None, f"cannot write here ({exc.strerror})") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp creates 0600; give the file the permissions a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -50,7 +50,9 @@ from os import PathLike
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 import yaml
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from shapely import LineString, Point, Polygon, box
 from shapely.ops import unary_union
@@ -232,6 +234,26 @@ class Scene(_Model):
     def free_area(self) -> float:
         """Bounds minus obstacles, m²."""
         return box(*self.bounds).difference(self.solid).area
+
+    @cached_property
+    def segments(self) -> NDArray[np.float64]:
+        """Every wall piece and obstacle edge as segments, shape (S, 2, 2), metres.
+
+        Circles are approximated by 16-gons (for line-of-sight tests, not for physics).
+        """
+        out: list[tuple[XY, XY]] = []
+        for wall in self.walls:
+            out += list(pairwise(wall))
+        for o in self.obstacles:
+            ring = (
+                o.polygon
+                if o.polygon is not None
+                else list(
+                    Point(o.circle.center).buffer(o.circle.radius, quad_segs=4).exterior.coords
+                )  # type: ignore[union-attr]
+            )
+            out += list(pairwise([tuple(p) for p in ring]))
+        return np.asarray(out, dtype=np.float64).reshape(-1, 2, 2)
 
 
 def builtin_scenes() -> list[str]:

@@ -1,0 +1,75 @@
+"""Files crowdmap writes: atomic writes and safe .npz reads (internal)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+import zlib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from crowdmap.errors import InputError, file_error
+
+
+def read_npz(p: Path, names: Sequence[str], version: int, what: str) -> dict[str, NDArray[Any]]:
+    """All arrays `names` of a version-`version` ``.npz`` file; never unpickles.
+
+    Raises
+    ------
+    InputError
+        Naming `p` and `what` (e.g. "crowdmap flow map"), for a missing, truncated,
+        corrupted or non-npz file, a missing array or another ``format_version``.
+    """
+    if not p.is_file():
+        raise file_error(p, None, f"no such file (expected a {what})")
+    try:
+        with np.load(p, allow_pickle=False) as npz:
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise file_error(p, None, f"not a {what}: expected an .npz archive")
+            missing = [name for name in names if name not in npz.files]
+            if "format_version" not in missing:
+                found = npz["format_version"]
+                if found.shape != () or int(found) != version:
+                    raise file_error(
+                        p, None, f"format_version {found}; this crowdmap reads {version}"
+                    )
+            if missing:
+                raise file_error(p, None, f"not a {what}: missing {', '.join(missing)}")
+            return {name: npz[name] for name in names}
+    except InputError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
+        raise file_error(p, None, f"not a readable .npz {what} ({exc})") from None
+
+
+def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
+    """Call ``write(binary_file)`` on a temp file beside `path`, then rename it over `path`.
+
+    Raises
+    ------
+    InputError
+        Naming `path`, if it cannot be written (missing permission, no such folder...).
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise file_error(path, None, f"cannot write here ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        # mkstemp creates 0600; give the file the permissions a plain open() would.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

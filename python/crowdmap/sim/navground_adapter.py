@@ -1,0 +1,240 @@
+"""The only module that talks to navground: builds its world from a scene and steps it.
+
+navground (C++ core, Python bindings) provides the physics: ORCA / SocialForce / HRVO
+collision avoidance, omnidirectional pedestrians, a two-wheel differential-drive robot,
+walls, disc obstacles, collision resolution and a 2-D lidar that pedestrians block.
+Everything else (routes, sensors other than the lidar, recording) is crowdmap's.
+
+Facts about navground 0.7 this adapter relies on (each was checked by experiment):
+
+- it computes in float32; positions are read back as float32 and widened to float64 here;
+- agents see nothing without a state estimation, so each gets a ``BoundedStateEstimation``
+  (walls and discs always, neighbours within its range);
+- ORCA is deterministic (no randomness); the world seed drives only sensor noise;
+- a teleported agent is invisible to its neighbours for one step unless the spatial index
+  is refreshed (``space_agents_apart(0, False, 1)``), which `teleport` does;
+- ``Target.Velocity`` keeps ORCA as the robot's avoidance policy; its angular speed comes
+  from the behaviour, the differential drive clips what it cannot do;
+- a 2-pi lidar with ``resolution`` n spans its field of view with both ends included, so
+  the field of view is set to 2 pi (n - 1) / n for n distinct beams at -pi + 2 pi k / n.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import pairwise
+
+import navground.core as core
+import navground.sim as ngsim
+import numpy as np
+from numpy.typing import NDArray
+
+from crowdmap.sim.scene import Scene
+
+_BEHAVIORS = {
+    "orca": core.behaviors.ORCABehavior,
+    "social_force": core.behaviors.SocialForceBehavior,
+    "hrvo": core.behaviors.HRVOBehavior,
+}
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """Physics settings.
+
+    Attributes
+    ----------
+    dt
+        Simulation step, s.
+    pedestrian_sensing_range
+        How far a pedestrian's avoidance looks for other people, m. 3 m keeps dense crowds
+        moving (measured on fountain over 60 s: mean speed 0.93 m/s and nobody stuck for
+        10 s, against 0.66 m/s and 2 stuck at 5 m) and steps 1.8x faster.
+    robot_sensing_range
+        How far the robot's avoidance looks for people, m (its perception range).
+    horizon
+        Avoidance time horizon, s.
+    safety_margin
+        Extra clearance kept by the avoidance, m.
+    wheel_axis
+        Distance between the robot's wheels, m (a Turtlebot's is about 0.23 m).
+    lidar_beams, lidar_range, lidar_noise
+        Lidar beams over 360 degrees, maximum range (m) and range noise std (m).
+    """
+
+    dt: float = 0.1
+    pedestrian_sensing_range: float = 3.0
+    robot_sensing_range: float = 5.0
+    horizon: float = 5.0
+    safety_margin: float = 0.05
+    wheel_axis: float = 0.23
+    lidar_beams: int = 360
+    lidar_range: float = 10.0
+    lidar_noise: float = 0.02
+
+
+class Engine:
+    """A navground world holding a scene's geometry, its pedestrians and one robot.
+
+    Pedestrian i is navground agent i; the robot is the last agent.
+
+    Parameters
+    ----------
+    scene
+        Geometry and robot size.
+    positions, radius, speed, group
+        Pedestrians: initial positions (N, 2) m, radii (N,) m, preferred speeds (N,) m/s,
+        group index (N,) into ``scene.pedestrians`` (selects the behaviour).
+    robot_pose
+        Initial robot pose (x, y, theta).
+    config
+        Physics settings.
+    seed
+        Seed of the lidar noise.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        positions: NDArray[np.float64],
+        radius: NDArray[np.float64],
+        speed: NDArray[np.float64],
+        group: NDArray[np.int64],
+        robot_pose: NDArray[np.float64],
+        config: EngineConfig,
+        seed: int,
+    ) -> None:
+        self.config = config
+        world = ngsim.World()
+        for wall in scene.walls:
+            for a, b in pairwise(wall):
+                world.add_wall(ngsim.Wall(a, b))
+        for o in scene.obstacles:
+            if o.circle is not None:
+                world.add_obstacle(ngsim.Obstacle(o.circle.center, o.circle.radius))
+            else:
+                assert o.polygon is not None
+                for a, b in pairwise(o.polygon):
+                    world.add_wall(ngsim.Wall(a, b))
+        self._peds = []
+        for i in range(positions.shape[0]):
+            behavior = _BEHAVIORS[scene.pedestrians[int(group[i])].behavior]()
+            behavior.optimal_speed = float(speed[i])
+            behavior.horizon = config.horizon
+            behavior.safety_margin = config.safety_margin
+            agent = ngsim.Agent(
+                radius=float(radius[i]),
+                behavior=behavior,
+                kinematics=core.kinematics.OmnidirectionalKinematics(
+                    max_speed=float(speed[i]) * 1.3
+                ),
+                state_estimations=[
+                    ngsim.state_estimations.BoundedStateEstimation(
+                        range=config.pedestrian_sensing_range
+                    )
+                ],
+            )
+            agent.position = positions[i]
+            world.add_agent(agent)
+            self._peds.append(agent)
+        rb = core.behaviors.ORCABehavior()
+        rb.optimal_speed = scene.robot.max_speed
+        rb.horizon = config.horizon
+        rb.safety_margin = config.safety_margin
+        self.robot = ngsim.Agent(
+            radius=scene.robot.radius,
+            behavior=rb,
+            kinematics=core.kinematics.TwoWheelsDifferentialDriveKinematics(
+                max_speed=scene.robot.max_speed, wheel_axis=config.wheel_axis
+            ),
+            state_estimations=[
+                ngsim.state_estimations.BoundedStateEstimation(range=config.robot_sensing_range)
+            ],
+        )
+        self.robot.position = robot_pose[:2]
+        self.robot.orientation = float(robot_pose[2])
+        rb.target = core.Target.Velocity((0.0, 0.0))
+        world.add_agent(self.robot)
+        world.seed = int(seed)
+        self.world = world
+        n = config.lidar_beams
+        self._lidar = ngsim.state_estimations.LidarStateEstimation(
+            range=config.lidar_range,
+            start_angle=-math.pi,
+            field_of_view=2 * math.pi * (n - 1) / n,
+            resolution=n,
+            error_std_dev=config.lidar_noise,
+        )
+        self._lidar_state = core.SensingState()
+        self._lidar.prepare_state(self._lidar_state)
+        self.lidar_angles = -math.pi + 2 * math.pi * np.arange(n) / n
+        self._targets = np.full((len(self._peds), 2), np.nan)
+        self._steps = 0
+        self._record = ngsim.ExperimentalRun(
+            world,
+            time_step=config.dt,
+            steps=10**9,
+            record_config=ngsim.RecordConfig(pose=True, twist=True),
+        )
+        self._record.start()
+        self._record.update()
+
+    @property
+    def time(self) -> float:
+        """Simulated time, s (counted in steps, free of float32 drift)."""
+        return self._steps * self.config.dt
+
+    def set_targets(self, targets: NDArray[np.float64]) -> None:
+        """Point each pedestrian (N, 2 world, m) at a target; unchanged ones cost nothing."""
+        changed = np.flatnonzero(np.any(targets != self._targets, axis=1))
+        for i in changed:
+            self._peds[i].behavior.target = core.Target.Point(targets[i], tolerance=0.3)
+        self._targets[changed] = targets[changed]
+
+    def teleport(self, indices: NDArray[np.int64], positions: NDArray[np.float64]) -> None:
+        """Move pedestrians (indices into the crowd) to new positions, at rest."""
+        for i, p in zip(indices, positions, strict=True):
+            agent = self._peds[int(i)]
+            agent.position = p
+            agent.twist = core.Twist2((0.0, 0.0), 0.0)
+        if len(indices):
+            self.world.space_agents_apart(0.0, False, 1)
+
+    def command_robot(self, velocity_world: NDArray[np.float64]) -> None:
+        """The robot's desired velocity for the next step, world frame, m/s; ORCA avoids."""
+        self.robot.behavior.target = core.Target.Velocity(
+            (float(velocity_world[0]), float(velocity_world[1]))
+        )
+
+    def step(self) -> list[str]:
+        """Advance one step. Returns what the robot collided with (``"pedestrian"``,
+        ``"wall"``, ``"obstacle"``), one entry per contact during the step."""
+        self.world.update(self.config.dt)
+        self._steps += 1
+        self._record.update()
+        hits = []
+        for a, b in self.world.collisions:
+            if a is self.robot or b is self.robot:
+                other = b if a is self.robot else a
+                hits.append(
+                    "pedestrian"
+                    if isinstance(other, ngsim.Agent)
+                    else "wall"
+                    if isinstance(other, ngsim.Wall)
+                    else "obstacle"
+                )
+        return hits
+
+    def states(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Pedestrian positions (N, 2) m, velocities (N, 2) m/s and the robot's pose (3,)."""
+        poses = np.asarray(self._record.poses[-1], dtype=np.float64)
+        twists = np.asarray(self._record.twists[-1], dtype=np.float64)
+        n = len(self._peds)
+        return poses[:n, :2].copy(), twists[:n, :2].copy(), poses[n].copy()
+
+    def lidar(self) -> NDArray[np.float64]:
+        """One scan from the robot's current pose: ranges (B,) m, beams at `lidar_angles`
+        (robot frame, counter-clockwise from behind); `lidar_range` where nothing is hit."""
+        self._lidar.update(self.robot, self.world, self._lidar_state)
+        return np.asarray(self._lidar.read_ranges(self._lidar_state), dtype=np.float64)
