@@ -77,9 +77,7 @@ def test_a_scene_file_by_path(tmp_path):
         (lambda r: r["pedestrians"][0].update(speeed=1), "pedestrians[0].speeed: unknown field"),
         (lambda r: r["obstacles"][0]["polygon"].pop(), "obstacles[0]: polygon is not closed"),
         (
-            lambda r: r["obstacles"][0].update(
-                polygon=[[8, 4], [12, 6], [12, 4], [8, 6], [8, 4]]
-            ),
+            lambda r: r["obstacles"][0].update(polygon=[[8, 4], [12, 6], [12, 4], [8, 6], [8, 4]]),
             "obstacles[0]: polygon intersects itself",
         ),
         (lambda r: r["pedestrians"][0].update(density=0.1), "exactly one of count or density"),

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
-from crowdmap.geometry import world_to_robot, wrap_angle
+from crowdmap.geometry import robot_to_world, world_to_robot, wrap_angle
 from crowdmap.tracks import Tracks
 
 #: Column order of an observation array.
@@ -123,3 +123,92 @@ def local_view(
         out[:, :2] = world_to_robot(out[:, :2], p)
         out[:, 3] = wrap_angle(out[:, 3] - p[2])
     return out
+
+
+class LocalObservations:
+    """Turn a robot's pedestrian tracks into observations in its own frame, online.
+
+    A robot sees pedestrians in its body frame while it moves, so the two ends of one
+    pedestrian's one-second movement are measured from two different robot poses. Each
+    detection is placed in the odometry frame with the odometry pose of its scan, the end of
+    each window is interpolated to exactly `dt` after its start, and the displacement is
+    expressed in the robot frame at the window's start. What remains is the odometry's
+    error over one window (for the default AMCL-style noise, a few centimetres and about a
+    degree at walking-robot speeds); the observation itself is unaffected by the robot's
+    global pose, which is unknown here.
+
+    Parameters
+    ----------
+    dt
+        Window length, s (the paper's 1 s).
+    max_gap
+        Longest gap between two detections of one person that is interpolated over, s;
+        a longer gap starts that person's next window afresh.
+    """
+
+    def __init__(self, dt: float = 1.0, max_gap: float = 0.5) -> None:
+        self.dt = positive(dt, "dt")
+        self.max_gap = positive(max_gap, "max_gap")
+        # id -> (window start time, start xy robot frame, start odom pose, last t, last xy odom)
+        self._open: dict[int, tuple[float, NDArray, NDArray, float, NDArray]] = {}
+
+    def add(
+        self, time: float, ids: ArrayLike, xy_robot: ArrayLike, odometry: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Add one scan and return the windows it completes.
+
+        Parameters
+        ----------
+        time
+            Scan time, s (non-decreasing across calls).
+        ids
+            Track ids, shape (M,).
+        xy_robot
+            Detections in the robot frame, shape (M, 2), m.
+        odometry
+            The odometry pose (x, y, theta) at this scan.
+
+        Returns
+        -------
+        start_time : ndarray, shape (K,)
+            Start of each completed window, s.
+        observations : ndarray, shape (K, 4)
+            [x, y, l, theta] in the robot frame at the window's start.
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        xy = as_array(xy_robot, "xy_robot", ncols=2)
+        if xy.shape[0] != ids.size:
+            raise InputError(f"ids, xy_robot: expected equal lengths, got {ids.size}, {len(xy)}")
+        pose = as_array(odometry, "odometry")
+        xy_odom = robot_to_world(xy, pose)
+        starts, rows = [], []
+        for k, pid in enumerate(ids.tolist()):
+            window = self._open.get(pid)
+            if window is None or time - window[3] > self.max_gap:
+                self._open[pid] = (time, xy[k], pose, time, xy_odom[k])
+                continue
+            t0, start_xy, start_pose, last_t, last_xy = window
+            end = t0 + self.dt
+            if time + 1e-9 < end:
+                self._open[pid] = (t0, start_xy, start_pose, time, xy_odom[k])
+                continue
+            u = 1.0 if time == last_t else (end - last_t) / (time - last_t)
+            end_odom = last_xy + u * (xy_odom[k] - last_xy)
+            end_robot = world_to_robot(end_odom[None, :], start_pose)[0]
+            d = end_robot - start_xy
+            starts.append(t0)
+            rows.append((start_xy[0], start_xy[1], np.hypot(*d), np.arctan2(d[1], d[0])))
+            # The next window starts where this one ended (touching windows).
+            self._open[pid] = (
+                end,
+                world_to_robot(end_odom[None, :], pose)[0],
+                pose,
+                time,
+                xy_odom[k],
+            )
+        stale = [pid for pid, w in self._open.items() if time - w[3] > self.max_gap]
+        for pid in stale:
+            del self._open[pid]
+        out = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+        out[:, 3] = wrap_angle(out[:, 3])
+        return np.asarray(starts, dtype=np.float64), out

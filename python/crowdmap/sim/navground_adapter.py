@@ -30,6 +30,7 @@ import navground.sim as ngsim
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap.geometry import wrap_angle
 from crowdmap.sim.scene import Scene
 
 _BEHAVIORS = {
@@ -231,7 +232,9 @@ class Engine:
         poses = np.asarray(self._record.poses[-1], dtype=np.float64)
         twists = np.asarray(self._record.twists[-1], dtype=np.float64)
         n = len(self._peds)
-        return poses[:n, :2].copy(), twists[:n, :2].copy(), poses[n].copy()
+        robot = poses[n].copy()
+        robot[2] = wrap_angle(robot[2])  # navground does not wrap headings
+        return poses[:n, :2].copy(), twists[:n, :2].copy(), robot
 
     def lidar(self) -> NDArray[np.float64]:
         """One scan from the robot's current pose: ranges (B,) m, beams at `lidar_angles`

@@ -1,0 +1,149 @@
+"""Simulated episodes: determinism, density, placement, sensors in the engine, run files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from crowdmap import InputError
+from crowdmap.sim.episode import CrowdEpisode
+from crowdmap.sim.run import RunFile, RunRecorder
+from crowdmap.sim.scene import load_scene, parse_scene
+
+WALL_SCENE = """
+name: wall-test
+bounds: [0, 0, 12, 6]
+walls:
+  - [[8, 0], [8, 6]]
+pedestrians:
+  - name: stander
+    count: 1
+    speed: {mean: 0.5, std: 0.0, min: 0.5, max: 0.5}
+    route:
+      loop: [[5, 3], [5, 3.01]]
+      width: 0
+robot:
+  starts: [[3, 3, 0]]
+"""
+
+
+def run(scene, seed: int, steps: int, velocity=(0.4, 0.0)):
+    episode = CrowdEpisode(scene)
+    first = episode.reset(seed=seed)
+    out = [first]
+    for _ in range(steps):
+        out.append(episode.step(velocity))
+    return episode, out
+
+
+def test_same_seed_same_episode_bit_for_bit():
+    scene = load_scene("conference")
+    _, a = run(scene, seed=3, steps=60)
+    _, b = run(scene, seed=3, steps=60)
+    _, c = run(scene, seed=4, steps=60)
+    for (oa, ta), (ob, tb) in zip(a, b, strict=True):
+        assert ta.xy.tobytes() == tb.xy.tobytes()
+        assert ta.robot_pose.tobytes() == tb.robot_pose.tobytes()
+        assert oa.track_xy.tobytes() == ob.track_xy.tobytes()
+        assert oa.lidar.tobytes() == ob.lidar.tobytes()
+        assert oa.odometry.tobytes() == ob.odometry.tobytes()
+    assert a[-1][1].xy.tobytes() != c[-1][1].xy.tobytes()
+
+
+def test_nobody_starts_inside_geometry_or_on_top_of_someone():
+    for name in ("fountain", "canteen", "conference"):
+        scene = load_scene(name)
+        _, [(_, truth)] = run(scene, seed=0, steps=0)
+        radius = 0.25
+        clearance = shapely.distance(shapely.points(truth.xy), scene.solid)
+        assert np.all(clearance >= radius - 1e-6), name
+        walls = shapely.MultiLineString([w for w in scene.walls])
+        assert np.all(shapely.distance(shapely.points(truth.xy), walls) >= radius - 1e-6), name
+        d = np.linalg.norm(truth.xy[:, None] - truth.xy[None], axis=2)
+        np.fill_diagonal(d, np.inf)
+        assert d.min() > 2 * radius - 1e-6, name
+
+
+def test_fountain_keeps_its_density_and_nobody_jams():
+    scene = load_scene("fountain")
+    _, steps = run(scene, seed=0, steps=300)
+    x0, y0, x1, y1 = scene.bounds
+    stuck = np.zeros(scene.n_pedestrians)
+    for _, truth in steps:
+        inside = (
+            (truth.xy[:, 0] >= x0)
+            & (truth.xy[:, 0] <= x1)
+            & (truth.xy[:, 1] >= y0)
+            & (truth.xy[:, 1] <= y1)
+        )
+        density = inside.sum() / scene.area
+        assert abs(density - 0.130) <= 0.013
+        slow = np.linalg.norm(truth.velocity, axis=1) < 0.1
+        stuck = np.where(slow, stuck + 0.1, 0.0)
+    # Over 30 s nobody stands still for 10 s in a row (measured: 0 at seed 0).
+    assert np.sum(stuck >= 10.0) <= 2
+    speeds = np.linalg.norm(steps[-1][1].velocity, axis=1)
+    assert speeds.mean() > 0.6
+
+
+def test_lidar_sees_a_pedestrian_in_front_of_a_wall_and_the_wall_without():
+    scene = parse_scene(WALL_SCENE, "wall.yaml")
+    episode = CrowdEpisode(scene)
+    obs, _ = episode.reset(seed=0)
+    forward = np.argmin(np.abs(episode.lidar_angles))
+    # The stander (radius 0.25) is 2 m ahead, in front of the wall 5 m ahead.
+    assert obs.lidar[forward] == pytest.approx(1.75, abs=0.1)
+    # Beams that miss the person reach the wall: 5 m / cos(angle).
+    side = np.argmin(np.abs(episode.lidar_angles - 0.5))
+    assert obs.lidar[side] == pytest.approx(5.0 / np.cos(episode.lidar_angles[side]), abs=0.1)
+
+
+def test_tracker_output_is_in_the_robot_frame():
+    scene = parse_scene(WALL_SCENE, "wall.yaml")
+    episode = CrowdEpisode(scene)
+    obs, truth = episode.reset(seed=1, start=np.array([3.0, 3.0, np.pi / 2]))
+    assert obs.track_ids.tolist() == [0]
+    # The person at (5, 3) is 2 m to the robot's right when it faces north.
+    np.testing.assert_allclose(obs.track_xy[0], [0.0, -2.0], atol=0.25)
+
+
+def test_step_before_reset_and_bad_commands():
+    episode = CrowdEpisode(parse_scene(WALL_SCENE, "wall.yaml"))
+    with pytest.raises(InputError, match="reset"):
+        episode.step([0.1, 0.0])
+    episode.reset(seed=0)
+    with pytest.raises(InputError, match="velocity"):
+        episode.step([0.1, 0.0, 0.0])
+    with pytest.raises(InputError, match="start"):
+        episode.reset(seed=0, start=5)
+
+
+def test_run_file_round_trip(tmp_path):
+    scene = load_scene("canteen")
+    episode = CrowdEpisode(scene)
+    recorder = RunRecorder(scene, episode.config, seed=2)
+    recorder.add(*episode.reset(seed=2))
+    for _ in range(20):
+        recorder.add(*episode.step([0.5, 0.0]))
+    path = recorder.save(tmp_path / "run")
+    assert path.name == "run.npz"
+    loaded = RunFile.load(path)
+    assert loaded.scene == scene and loaded.seed == 2
+    assert loaded.time.shape == (21,) and loaded.robot_pose.shape == (21, 3)
+    assert loaded.ped_id.size == 21 * scene.n_pedestrians
+    tracks = loaded.tracks()
+    assert tracks.n_pedestrians >= scene.n_pedestrians
+    np.testing.assert_allclose(loaded.time, np.arange(21) * 0.1)
+
+
+def test_run_file_errors(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        RunFile.load(tmp_path / "none.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(InputError, match="bad.npz"):
+        RunFile.load(bad)
+    other = tmp_path / "other.npz"
+    np.savez(other, format_version=np.int64(7))
+    with pytest.raises(InputError, match="format_version 7"):
+        RunFile.load(other)
