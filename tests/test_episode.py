@@ -101,7 +101,7 @@ def test_lidar_sees_a_pedestrian_in_front_of_a_wall_and_the_wall_without():
 def test_tracker_output_is_in_the_robot_frame():
     scene = parse_scene(WALL_SCENE, "wall.yaml")
     episode = CrowdEpisode(scene)
-    obs, truth = episode.reset(seed=1, start=np.array([3.0, 3.0, np.pi / 2]))
+    obs, _ = episode.reset(seed=1, start=np.array([3.0, 3.0, np.pi / 2]))
     assert obs.track_ids.tolist() == [0]
     # The person at (5, 3) is 2 m to the robot's right when it faces north.
     np.testing.assert_allclose(obs.track_xy[0], [0.0, -2.0], atol=0.25)
@@ -141,7 +141,7 @@ def test_run_file_errors(tmp_path):
         RunFile.load(tmp_path / "none.npz")
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(InputError, match="bad.npz"):
+    with pytest.raises(InputError, match=r"bad\.npz"):
         RunFile.load(bad)
     other = tmp_path / "other.npz"
     np.savez(other, format_version=np.int64(7))
