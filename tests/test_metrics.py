@@ -156,7 +156,8 @@ REF = map_from_cells(
 
 
 def test_map_quality_of_the_reference_itself():
-    quality, loss = map_quality(REF, REF)
+    result = map_quality(REF, REF)
+    quality, loss = result.q_hat, result.loss
     assert quality == 1.0
     has = REF.n_modes > 0
     assert loss.shape == REF.grid.shape
@@ -166,8 +167,11 @@ def test_map_quality_of_the_reference_itself():
 
 def test_map_quality_of_a_multimodal_reference_itself():
     ref = map_from_cells({(0, 0): [0.0, PI], (1, 1): [PI / 4, -PI / 2, 3.0]})
-    quality, loss = map_quality(ref, ref)
+    result = map_quality(ref, ref)
+    quality, loss = result.q_hat, result.loss
     assert quality == 1.0
+    # q charges the map's own direction counts: 2 directions -> 1/1.5, 3 -> 1/2.
+    assert result.q == pytest.approx((1 / 1.5 + 1 / 2) / 2)
     assert loss[0, 0] == 0.0 and loss[1, 1] == 0.0
     assert np.isnan(loss[0, 1])
 
@@ -180,7 +184,8 @@ def test_map_quality_of_the_reversed_map_is_zero():
     reversed_map = FlowMap(
         REF.grid, reversed_angle, REF.mode_speed, REF.mode_weight, REF.mode_count, REF.cell_count
     )
-    quality, loss = map_quality(reversed_map, REF)
+    result = map_quality(reversed_map, REF)
+    quality, loss = result.q_hat, result.loss
     assert quality == pytest.approx(0.0, abs=1e-12)
     has = REF.n_modes > 0
     np.testing.assert_allclose(loss[has], 1.0, atol=1e-12)
@@ -191,7 +196,8 @@ def test_map_quality_weights_and_missing_cells():
     ref = map_from_cells({(0, 0): [0.0, PI / 2], (0, 1): [0.0]})
     ref.mode_weight[0, 0, :2] = [0.75, 0.25]
     fm = map_from_cells({(0, 0): [0.0]})  # (0, 1) has no directions
-    quality, loss = map_quality(fm, ref)
+    result = map_quality(fm, ref)
+    quality, loss = result.q_hat, result.loss
     cell00 = 0.75 * 1.0 + 0.25 * 0.5
     assert loss[0, 0] == pytest.approx(1 - cell00)
     assert loss[0, 1] == pytest.approx(1.0)
@@ -212,7 +218,8 @@ def test_map_quality_across_grids():
         np.zeros((4, 6, 1)),
         np.zeros((4, 6)),
     )
-    quality, loss = map_quality(fm, ref)
+    result = map_quality(fm, ref)
+    quality, loss = result.q_hat, result.loss
     assert loss[0, 0] == 0.0 and loss[1, 2] == pytest.approx(0.5)
     assert quality == pytest.approx(0.75)
 

@@ -55,7 +55,7 @@ def test_read_homography_rejects_bad_files(tmp_path):
 
 
 def test_loss_heatmap(corridor_map):
-    _, loss = map_quality(corridor_map, corridor_map)
+    loss = map_quality(corridor_map, corridor_map).loss
     fig = plot_loss_heatmap(loss, corridor_map.grid)
     assert isinstance(fig, Figure)
     with pytest.raises(InputError, match="shape"):

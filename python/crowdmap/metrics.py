@@ -130,20 +130,33 @@ def held_out_score(flow_map: FlowMap, observations: ArrayLike, gamma: float = 0.
     )
 
 
-def map_quality(flow_map: FlowMap, reference: FlowMap) -> tuple[float, NDArray[np.float64]]:
-    """How well `flow_map` reproduces a reference map (the paper's average q_hat over cells).
+@dataclass(frozen=True)
+class MapQuality:
+    """How well a map reproduces a reference map.
+
+    Attributes
+    ----------
+    q_hat
+        Mean over the reference's cells with modes of the weighted q_hat of the reference
+        directions against the map's (the paper's map quality), in [0, 1].
+    q
+        The same with the map's direction count penalised as in `flow_match`.
+    loss
+        1 - q_hat per cell on the reference's grid; NaN where the reference has no modes.
+    """
+
+    q_hat: float
+    q: float
+    loss: NDArray[np.float64]
+
+
+def map_quality(flow_map: FlowMap, reference: FlowMap, gamma: float = 0.5) -> MapQuality:
+    """Score `flow_map` against a reference map (for example a bird's-eye ground truth).
 
     Each reference cell with modes is looked up in `flow_map` at the cell's centre (so the
-    two maps may have different grids); its score is the weighted mean, over the reference
-    modes (weights = reference mode weights), of q_hat of that mode's direction against the
-    map's directions there.
-
-    Returns
-    -------
-    quality : float
-        Mean score over the reference cells with modes, in [0, 1].
-    loss : ndarray, shape of `reference`'s grid
-        1 - score per cell; NaN where the reference has no modes.
+    two maps may have different grids). Its score is the weighted mean, over the reference
+    modes (weights = reference mode weights), of q_hat (and q) of that mode's direction
+    against the map's directions there; a cell the map has no direction for scores 0.
     """
     has = reference.n_modes > 0
     if not np.any(has):
@@ -152,13 +165,14 @@ def map_quality(flow_map: FlowMap, reference: FlowMap) -> tuple[float, NDArray[n
     map_angle, _ = flow_map.modes_at(centers)
     ref_angle = reference.mode_angle[has]
     ref_weight = np.nan_to_num(reference.mode_weight[has])
-    k = ref_angle.shape[1]
-    scores = np.zeros(ref_angle.shape)
-    for j in range(k):
+    q_hat_sum = np.zeros(ref_angle.shape[0])
+    q_sum = np.zeros(ref_angle.shape[0])
+    for j in range(ref_angle.shape[1]):
         present = ~np.isnan(ref_angle[:, j])
-        q_hat, _, _ = direction_match(np.nan_to_num(ref_angle[:, j]), map_angle)
-        scores[:, j] = np.where(present, q_hat, 0.0)
-    cell_score = np.sum(scores * ref_weight, axis=1) / np.sum(ref_weight, axis=1)
+        q_hat, q, _ = direction_match(np.nan_to_num(ref_angle[:, j]), map_angle, gamma)
+        q_hat_sum += np.where(present, q_hat, 0.0) * ref_weight[:, j]
+        q_sum += np.where(present, q, 0.0) * ref_weight[:, j]
+    total = np.sum(ref_weight, axis=1)
     loss = np.full(reference.grid.shape, np.nan)
-    loss[has] = 1.0 - cell_score
-    return float(cell_score.mean()), loss
+    loss[has] = 1.0 - q_hat_sum / total
+    return MapQuality(float(np.mean(q_hat_sum / total)), float(np.mean(q_sum / total)), loss)
