@@ -16,6 +16,7 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
+from crowdmap import cli_sim
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -31,7 +32,7 @@ Selection = Enum("Selection", {s: s for s in SELECTIONS}, type=str)  # type: ign
 Directions = Enum("Directions", {"d" + d: d for d in DIRECTIONS}, type=str)  # type: ignore[misc]
 
 app = typer.Typer(
-    help="Crowd-flow maps from pedestrian tracks: build them, score them, plot them.",
+    help="Crowd-flow maps from pedestrian tracks and simulated crowds: build, score, plot.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -257,6 +258,9 @@ def evaluate_map_command(
         f"{score.n_observations} observations scored, {int(slow.sum())} slower than "
         f"{speed_floor:g} m/s skipped"
     )
+
+
+cli_sim.register(app)
 
 
 def main() -> None:

@@ -141,12 +141,20 @@ class MapQuality:
         directions against the map's (the paper's map quality), in [0, 1].
     q
         The same with the map's direction count penalised as in `flow_match`.
+    coverage
+        Share of those reference cells where the map has at least one direction.
+    q_hat_covered, q_covered
+        The same means over the covered cells only (accuracy where the map has anything
+        to say); NaN when nothing is covered.
     loss
         1 - q_hat per cell on the reference's grid; NaN where the reference has no modes.
     """
 
     q_hat: float
     q: float
+    coverage: float
+    q_hat_covered: float
+    q_covered: float
     loss: NDArray[np.float64]
 
 
@@ -173,6 +181,15 @@ def map_quality(flow_map: FlowMap, reference: FlowMap, gamma: float = 0.5) -> Ma
         q_hat_sum += np.where(present, q_hat, 0.0) * ref_weight[:, j]
         q_sum += np.where(present, q, 0.0) * ref_weight[:, j]
     total = np.sum(ref_weight, axis=1)
+    cell_q_hat, cell_q = q_hat_sum / total, q_sum / total
+    covered = np.any(~np.isnan(map_angle), axis=1)
     loss = np.full(reference.grid.shape, np.nan)
-    loss[has] = 1.0 - q_hat_sum / total
-    return MapQuality(float(np.mean(q_hat_sum / total)), float(np.mean(q_sum / total)), loss)
+    loss[has] = 1.0 - cell_q_hat
+    return MapQuality(
+        q_hat=float(cell_q_hat.mean()),
+        q=float(cell_q.mean()),
+        coverage=float(covered.mean()),
+        q_hat_covered=float(cell_q_hat[covered].mean()) if covered.any() else float("nan"),
+        q_covered=float(cell_q[covered].mean()) if covered.any() else float("nan"),
+        loss=loss,
+    )

@@ -220,6 +220,13 @@ class CrowdEpisode:
         engine.command_robot(world_v)
         return self._sense(engine.step())
 
+    def park_robot(self) -> None:
+        """Remove the robot from the scene for the rest of the episode (for measuring the
+        crowd undisturbed). Later steps ignore their velocity; readings are meaningless."""
+        if self._engine is None:
+            raise InputError("park_robot: call reset(seed=...) first")
+        self._engine.park_robot()
+
     def _sense(self, collisions: list[str]) -> tuple[Observation, Truth]:
         assert self._engine is not None
         positions, velocities, pose = self._engine.states()

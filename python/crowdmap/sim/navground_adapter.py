@@ -208,6 +208,15 @@ class Engine:
             (float(velocity_world[0]), float(velocity_world[1]))
         )
 
+    def park_robot(self) -> None:
+        """Take the robot out of the scene (far away, disabled), so the crowd walks as if
+        it had never been there."""
+        self.robot.position = (1e5, 1e5)
+        self.robot.twist = core.Twist2((0.0, 0.0), 0.0)
+        self.robot.behavior.target = core.Target.Velocity((0.0, 0.0))
+        self.robot.enabled = False
+        self.world.space_agents_apart(0.0, False, 1)
+
     def step(self) -> list[str]:
         """Advance one step. Returns what the robot collided with (``"pedestrian"``,
         ``"wall"``, ``"obstacle"``), one entry per contact during the step."""

@@ -1,20 +1,26 @@
-"""Figures of scenes: geometry, routes, sources and sinks, robot starts and tasks."""
+"""Figures of scenes (geometry, routes, sources and sinks, robot starts and tasks) and
+animations of recorded runs."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
 from matplotlib.patches import Polygon as PolygonPatch
-from matplotlib.patches import Rectangle
 
+from crowdmap.errors import InputError
+from crowdmap.sim.run import RunFile
 from crowdmap.sim.scene import FlowRoute, LoopRoute, Scene
 
 _GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
 
 
-def plot_scene(scene: Scene, title: str | None = None) -> Figure:
-    """Draw a scene: obstacles (grey), walls (black), each group's route (coloured arrows
-    along loops, dashed paths from sources to sinks), and the robot's starts and goals."""
+def plot_scene(scene: Scene, title: str | None = None, routes: bool = True) -> Figure:
+    """Draw a scene: obstacles (grey), walls (black) and, with `routes`, each group's route
+    (coloured arrows along loops, dashed paths from sources to sinks) and the robot's
+    starts and goals."""
     x0, y0, x1, y1 = scene.bounds
     arrow = 0.04 * max(x1 - x0, y1 - y0)  # direction arrows, metres
     width = 14.0 if (x1 - x0) > 2 * (y1 - y0) else 10.0
@@ -26,7 +32,7 @@ def plot_scene(scene: Scene, title: str | None = None) -> Figure:
     for wall in scene.walls:
         xy = np.asarray(wall)
         ax.plot(xy[:, 0], xy[:, 1], color="black", lw=2, zorder=2)
-    for i, group in enumerate(scene.pedestrians):
+    for i, group in enumerate(scene.pedestrians if routes else []):
         colour = _GROUP_COLOURS[i % len(_GROUP_COLOURS)]
         label = f"{group.name} ({scene.group_size(group)})"
         route = group.route
@@ -77,7 +83,7 @@ def plot_scene(scene: Scene, title: str | None = None) -> Figure:
                         zorder=3,
                     )
                 )
-    starts = np.asarray(scene.robot.starts)
+    starts = np.asarray(scene.robot.starts if routes else np.empty((0, 3)))
     ax.quiver(
         starts[:, 0],
         starts[:, 1],
@@ -91,7 +97,7 @@ def plot_scene(scene: Scene, title: str | None = None) -> Figure:
         zorder=4,
         label="robot starts",
     )
-    for task in scene.robot.tasks:
+    for task in scene.robot.tasks if routes else []:
         ax.plot(*task.goal, marker="*", color="red", ms=12, zorder=4)
         ax.plot(
             [task.start[0], task.goal[0]],
@@ -106,10 +112,62 @@ def plot_scene(scene: Scene, title: str | None = None) -> Figure:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    if routes:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.set_title(
         title
         or f"{scene.name}: {x1 - x0:g} x {y1 - y0:g} m, {scene.n_pedestrians} pedestrians "
         f"({scene.density:.3f} per m²); hatched: sources //, sinks .."
     )
     return fig
+
+
+def animate_run(run: RunFile, path: Path, every: float = 0.5, fps: int = 10) -> Path:
+    """Write an animation of a recorded run: pedestrians, the robot and its perception range.
+
+    Parameters
+    ----------
+    run
+        A loaded run file.
+    path
+        ``.gif`` (Pillow) or ``.mp4`` (needs ffmpeg on the PATH).
+    every
+        Simulated seconds between frames.
+    fps
+        Frames per second of the animation (so it plays at ``every * fps`` x real time).
+    """
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+
+    if path.suffix.lower() not in (".gif", ".mp4"):
+        raise InputError(f"{path}: expected a .gif or .mp4 animation file")
+    scene = run.scene
+    fig = plot_scene(scene, title=f"{scene.name} (seed {run.seed})", routes=False)
+    ax = fig.axes[0]
+    people = ax.scatter([], [], s=12, color="tab:blue", zorder=5)
+    robot = ax.scatter([], [], s=40, color="red", zorder=6)
+    perception = Circle(
+        (0, 0), run.config["sensors"]["perception_range"], fill=False, color="red", lw=0.8, zorder=6
+    )
+    ax.add_patch(perception)
+    label = ax.text(0.01, 0.99, "", transform=ax.transAxes, va="top", zorder=7)
+    frame_times = np.arange(run.time[0], run.time[-1] + 1e-9, every)
+    index = np.searchsorted(run.time, frame_times - 1e-9)
+    order = np.argsort(run.ped_t, kind="stable")
+    bounds = np.searchsorted(run.ped_t[order], run.time - 1e-9)
+    bounds = np.r_[bounds, order.size]
+
+    def draw(f: int) -> tuple:
+        k = int(index[f])
+        members = order[bounds[k] : bounds[k + 1]]
+        people.set_offsets(run.ped_xy[members])
+        pose = run.robot_pose[k]
+        robot.set_offsets(pose[None, :2])
+        perception.center = (pose[0], pose[1])
+        label.set_text(f"t = {run.time[k]:.1f} s")
+        return people, robot, perception, label
+
+    animation = FuncAnimation(fig, draw, frames=len(frame_times), blit=False)
+    writer = PillowWriter(fps=fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=fps)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    animation.save(path, writer=writer, dpi=80)
+    return path

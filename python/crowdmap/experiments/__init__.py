@@ -1,0 +1,1 @@
+"""The paper's experiments, built on the simulator and the core modules."""
