@@ -200,8 +200,8 @@ def plot_loss_heatmap(loss: ArrayLike, grid: Grid, title: str | None = None) -> 
     fig = Figure(figsize=_figsize(grid), layout="constrained")
     ax = fig.add_subplot()
     x0, y0, x1, y1 = grid.extent
-    im = ax.imshow(arr, extent=(x0, x1, y0, y1), origin="lower", cmap="magma_r", vmin=0, vmax=1)
-    fig.colorbar(im, ax=ax, label="loss 1 - q_hat", shrink=0.8)
+    im = ax.imshow(arr, extent=(x0, x1, y0, y1), origin="lower", cmap="RdYlGn_r", vmin=0, vmax=1)
+    fig.colorbar(im, ax=ax, label="loss 1 - q_hat (white: undefined)", shrink=0.8)
     _world_axes(ax, grid)
     ax.set_title(title or f"map loss per cell (mean {np.nanmean(arr):.3f})")
     return fig
