@@ -272,3 +272,20 @@ def test_local_view_empty():
 def test_local_view_bad_arguments(args, kwargs, name):
     with pytest.raises(InputError, match=rf"^{name}:"):
         local_view(*args, **kwargs)
+
+
+def test_robot_to_world_observations_inverts_the_local_view():
+    from crowdmap.observations import robot_to_world_observations
+
+    rng = np.random.default_rng(5)
+    world = np.column_stack(
+        (rng.uniform(-3, 3, (40, 2)), rng.uniform(0.3, 1.5, 40), rng.uniform(-np.pi, np.pi, 40))
+    )
+    pose = np.array([0.5, -0.2, 2.5])
+    robot = local_view(world, pose, perception_range=50.0, frame="robot")
+    back = robot_to_world_observations(robot, pose)
+    np.testing.assert_allclose(back, local_view(world, pose, 50.0, frame="world"), atol=1e-12)
+    per_row = robot_to_world_observations(robot, np.tile(pose, (len(robot), 1)))
+    np.testing.assert_array_equal(per_row, back)
+    with pytest.raises(InputError, match="poses"):
+        robot_to_world_observations(robot, np.zeros((2, 3)))

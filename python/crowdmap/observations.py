@@ -125,6 +125,39 @@ def local_view(
     return out
 
 
+def robot_to_world_observations(observations: ArrayLike, poses: ArrayLike) -> NDArray[np.float64]:
+    """Place robot-frame observations in the world, each with its own robot pose.
+
+    Parameters
+    ----------
+    observations
+        Shape (N, 4), [x, y, l, theta] in the robot frame of each row's pose.
+    poses
+        Shape (N, 3) (one pose per observation) or (3,) (one for all): robot poses
+        (x, y, theta), world frame.
+
+    Returns
+    -------
+    ndarray, shape (N, 4)
+        [x, y, l, theta] in the world frame (l unchanged).
+    """
+    obs = as_array(observations, "observations", ncols=4)
+    p = as_array(poses, "poses")
+    p = np.broadcast_to(p, (obs.shape[0], 3)) if p.shape == (3,) else p
+    if p.shape != (obs.shape[0], 3):
+        raise InputError(f"poses: expected shape (3,) or ({obs.shape[0]}, 3), got {p.shape}")
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    x, y = obs[:, 0], obs[:, 1]
+    return np.column_stack(
+        (
+            p[:, 0] + c * x - s * y,
+            p[:, 1] + s * x + c * y,
+            obs[:, 2],
+            wrap_angle(obs[:, 3] + p[:, 2]),
+        )
+    )
+
+
 class LocalObservations:
     """Turn a robot's pedestrian tracks into observations in its own frame, online.
 

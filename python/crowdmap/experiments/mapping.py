@@ -24,10 +24,9 @@ from crowdmap._validation import positive
 from crowdmap.baseline_maps import uninformed_map
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
-from crowdmap.geometry import robot_to_world, wrap_angle
 from crowdmap.mapper import CrowdMapper
 from crowdmap.metrics import MapQuality, map_quality
-from crowdmap.observations import LocalObservations
+from crowdmap.observations import LocalObservations, robot_to_world_observations
 from crowdmap.sim.birdseye import BirdsEyeCamera
 from crowdmap.sim.episode import CrowdEpisode, EpisodeConfig
 from crowdmap.sim.patrol import Patrol
@@ -142,9 +141,12 @@ def run_mapping(
     local = LocalObservations(dt=1.0)
     camera = BirdsEyeCamera(dt=1.0)
     camera.add(truth)
-    poses = {0: truth.robot_pose}
     dt = episode.dt
     steps = round(cfg.mapping_duration / dt)
+    poses = np.empty((steps + 1, 3))  # true pose at each step, for placing observations
+    poses[0] = truth.robot_pose
+    per_second = round(1 / dt)
+    pending: list[NDArray[np.float64]] = []
     eval_steps = max(1, round(cfg.eval_every / dt))
     times: list[float] = []
     mapping: list[MapQuality] = []
@@ -156,16 +158,23 @@ def run_mapping(
         poses[k] = truth.robot_pose
         starts, local_obs = local.add(obs.time, obs.track_ids, obs.track_xy, obs.odometry)
         if local_obs.size:
-            robot_mapper.partial_fit(_to_world(local_obs, starts, poses, dt))
-        truth_mapper.partial_fit(camera.add(truth))
+            at = poses[np.rint(starts / dt).astype(np.int64)]
+            pending.append(robot_to_world_observations(local_obs, at))
+        if k % per_second == 0:  # fuse once a second: partial_fit has a per-call cost
+            if pending:
+                robot_mapper.partial_fit(np.concatenate(pending))
+                pending.clear()
+            truth_mapper.partial_fit(camera.add(truth))
         if k % eval_steps == 0 and robot_mapper.n_observations_ and truth_mapper.n_observations_:
             robot_map, truth_map = robot_mapper.flow_map(), truth_mapper.flow_map()
             if np.any(truth_map.n_modes > 0):
                 times.append(obs.time)
                 mapping.append(map_quality(robot_map, truth_map))
                 qu.append(map_quality(uninformed_map(robot_map), truth_map).q_covered)
-        if progress is not None and k % round(1 / dt) == 0:
+        if progress is not None and k % per_second == 0:
             progress(obs.time)
+    if pending:
+        robot_mapper.partial_fit(np.concatenate(pending))
     robot_map, truth_map = robot_mapper.flow_map(), truth_mapper.flow_map()
 
     episode.park_robot()
@@ -195,22 +204,6 @@ def run_mapping(
         truth_map=truth_map,
         collisions=collisions,
     )
-
-
-def _to_world(
-    local_obs: NDArray[np.float64],
-    starts: NDArray[np.float64],
-    poses: dict[int, NDArray[np.float64]],
-    dt: float,
-) -> NDArray[np.float64]:
-    """Robot-frame observations to the world, each with the true pose at its start."""
-    out = np.empty_like(local_obs)
-    for i, (t0, row) in enumerate(zip(starts, local_obs, strict=True)):
-        pose = poses[round(t0 / dt)]
-        out[i, :2] = robot_to_world(row[None, :2], pose)[0]
-        out[i, 2] = row[2]
-        out[i, 3] = wrap_angle(row[3] + pose[2])
-    return out
 
 
 def config_dict(config: MappingConfig) -> dict[str, object]:

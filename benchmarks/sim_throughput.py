@@ -1,0 +1,110 @@
+"""Simulation throughput: navground alone versus the full crowdmap episode, per scene.
+
+Run from the repository root::
+
+    python benchmarks/sim_throughput.py [--duration 60] [--seed 0]
+
+For each built-in scene, in one process and on one core (navground steps on one thread):
+
+(a) engine: the same pedestrians, placed and steered by the same route logic, stepping the
+    navground world with nothing else (no robot sensors, no tracker, no mapping);
+(b) episode: `CrowdEpisode.step` with the robot patrolling, its tracker, lidar and
+    odometry, 1 s robot-frame observations and online `CrowdMapper` fusion (the mapping
+    experiment's loop, without its periodic scoring).
+
+Prints simulated seconds per wall second for both and crowdmap's overhead on top of the
+engine. Targets: episode >= 25x real time on fountain; overhead <= 50 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from crowdmap.mapper import CrowdMapper
+from crowdmap.observations import LocalObservations, robot_to_world_observations
+from crowdmap.sim.crowd import Crowd
+from crowdmap.sim.episode import CrowdEpisode, EpisodeConfig
+from crowdmap.sim.navground_adapter import Engine
+from crowdmap.sim.patrol import Patrol
+from crowdmap.sim.scene import builtin_scenes, load_scene
+
+
+def engine_only(name: str, duration: float, seed: int) -> float:
+    """Simulated seconds per wall second of navground with crowdmap's route logic only."""
+    scene = load_scene(name)
+    config = EpisodeConfig().engine
+    crowd = Crowd(scene, np.random.default_rng(seed))
+    w = crowd.walkers
+    engine = Engine(
+        scene,
+        crowd.initial_positions(),
+        w.radius,
+        w.speed,
+        w.group,
+        np.asarray(scene.robot.starts[0], dtype=float),
+        config,
+        seed,
+    )
+    engine.set_targets(crowd.current_targets())
+    steps = round(duration / config.dt)
+    start = time.perf_counter()
+    for _ in range(steps):
+        positions, _, _ = engine.states()
+        targets, respawned, spots = crowd.targets(positions)
+        engine.teleport(respawned, spots)
+        engine.set_targets(targets)
+        engine.step()
+    return duration / (time.perf_counter() - start)
+
+
+def full_episode(name: str, duration: float, seed: int) -> float:
+    """Simulated seconds per wall second of the whole robot episode with online mapping."""
+    scene = load_scene(name)
+    episode = CrowdEpisode(scene)
+    _, truth = episode.reset(seed=seed)
+    patrol = Patrol(scene.robot.patrol or [s[:2] for s in scene.robot.starts])
+    local = LocalObservations()
+    mapper = CrowdMapper(extent=scene.bounds)
+    steps = round(duration / episode.dt)
+    poses = np.empty((steps + 1, 3))
+    poses[0] = truth.robot_pose
+    pending = []
+    start = time.perf_counter()
+    for k in range(1, steps + 1):
+        obs, truth = episode.step(patrol.command(truth.robot_pose))
+        poses[k] = truth.robot_pose
+        t0, local_obs = local.add(obs.time, obs.track_ids, obs.track_xy, obs.odometry)
+        if local_obs.size:
+            at = poses[np.rint(t0 / episode.dt).astype(np.int64)]
+            pending.append(robot_to_world_observations(local_obs, at))
+        if k % 10 == 0 and pending:
+            mapper.partial_fit(np.concatenate(pending))
+            pending.clear()
+        if k % 100 == 0:
+            mapper.flow_map()
+    return duration / (time.perf_counter() - start)
+
+
+def main() -> None:
+    """Print both rates per scene and the overhead."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="simulated s per run")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print(f"{args.duration:g} simulated s per run, dt = 0.1 s, one core")
+    print(
+        f"{'scene':12s} {'people':>6s} {'engine (x rt)':>14s} {'episode (x rt)':>15s} "
+        f"{'overhead':>9s}"
+    )
+    for name in builtin_scenes():
+        people = load_scene(name).n_pedestrians
+        engine = engine_only(name, args.duration, args.seed)
+        episode = full_episode(name, args.duration, args.seed)
+        overhead = engine / episode - 1.0
+        print(f"{name:12s} {people:6d} {engine:14.1f} {episode:15.1f} {overhead:9.0%}")
+
+
+if __name__ == "__main__":
+    main()
