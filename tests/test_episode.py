@@ -147,3 +147,40 @@ def test_run_file_errors(tmp_path):
     np.savez(other, format_version=np.int64(7))
     with pytest.raises(InputError, match="format_version 7"):
         RunFile.load(other)
+
+
+def test_local_observations_match_the_truth_with_perfect_sensors():
+    from crowdmap.geometry import angle_difference
+    from crowdmap.observations import LocalObservations, robot_to_world_observations
+    from crowdmap.sim.episode import EpisodeConfig, SensorConfig
+    from crowdmap.sim.patrol import Patrol
+
+    scene = load_scene("fountain")
+    perfect = SensorConfig(
+        position_noise=0.0, detection_probability=1.0, odometry_alpha=(0.0, 0.0, 0.0, 0.0)
+    )
+    episode = CrowdEpisode(scene, EpisodeConfig(sensors=perfect))
+    _, truth = episode.reset(seed=0)
+    patrol, local = Patrol(scene.robot.patrol), LocalObservations()
+    history = [truth]
+    checked = 0
+    for k in range(1, 151):
+        obs, truth = episode.step(patrol.command(truth.robot_pose))
+        history.append(truth)
+        starts, rows = local.add(obs.time, obs.track_ids, obs.track_xy, obs.odometry)
+        for t0, row in zip(starts, rows, strict=True):
+            k0 = round(t0 / episode.dt)
+            start, end = history[k0], history[k0 + 10]
+            world = robot_to_world_observations(row[None], start.robot_pose)[0]
+            i = int(np.argmin(np.linalg.norm(start.xy - world[:2], axis=1)))
+            j = np.flatnonzero(end.ids == start.ids[i])
+            if not j.size:
+                continue
+            d = end.xy[j[0]] - start.xy[i]
+            assert np.linalg.norm(start.xy[i] - world[:2]) < 0.01
+            assert abs(world[2] - np.hypot(*d)) < 0.01
+            if np.hypot(*d) > 0.2:
+                assert angle_difference(world[3], np.arctan2(d[1], d[0])) < np.deg2rad(0.5)
+            checked += 1
+        del k
+    assert checked > 50

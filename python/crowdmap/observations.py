@@ -166,9 +166,13 @@ class LocalObservations:
     detection is placed in the odometry frame with the odometry pose of its scan, the end of
     each window is interpolated to exactly `dt` after its start, and the displacement is
     expressed in the robot frame at the window's start. What remains is the odometry's
-    error over one window (for the default AMCL-style noise, a few centimetres and about a
-    degree at walking-robot speeds); the observation itself is unaffected by the robot's
-    global pose, which is unknown here.
+    error over one window; the observation does not depend on the robot's global pose,
+    which is unknown here. Measured against the simulator's bird's-eye truth on a
+    2-minute fountain patrol at 0.6 m/s (about 1,070 observations, people moving at least
+    0.2 m): with perfect sensors the error is zero (float32 round-off: l within 1 mm);
+    with odometry noise alone (alpha1..4 = 0.01, the simulator's default) l is off by
+    0.06 m (std) and theta by 1.4 degrees (median; 6.3 at the 90th percentile); adding
+    the tracker's default 0.05 m position noise gives 0.09 m and 3.8 (11.9) degrees.
 
     Parameters
     ----------
@@ -231,14 +235,9 @@ class LocalObservations:
             d = end_robot - start_xy
             starts.append(t0)
             rows.append((start_xy[0], start_xy[1], np.hypot(*d), np.arctan2(d[1], d[0])))
-            # The next window starts where this one ended (touching windows).
-            self._open[pid] = (
-                end,
-                world_to_robot(end_odom[None, :], pose)[0],
-                pose,
-                time,
-                xy_odom[k],
-            )
+            # The next window starts at this scan: where this one ended when the scans
+            # line up with the windows, a scan later when the end had to be interpolated.
+            self._open[pid] = (time, xy[k], pose, time, xy_odom[k])
         stale = [pid for pid, w in self._open.items() if time - w[3] > self.max_gap]
         for pid in stale:
             del self._open[pid]

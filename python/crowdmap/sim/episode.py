@@ -42,9 +42,10 @@ class SensorConfig:
         Chance that a visible pedestrian is detected in a scan.
     odometry_alpha
         AMCL-style differential-drive odometry noise (alpha1..alpha4, variances per
-        squared motion). 0.05 each, a quarter of nav2's filter defaults: those are a
-        filter's deliberately pessimistic model, and as real wheel noise they drift
-        several metres a minute.
+        squared motion), applied at every step. 0.01 each: nav2's defaults (0.2) are a
+        filter's deliberately pessimistic model and, applied as real wheel noise at 10 Hz,
+        drifted 2.6 m in one minute of fountain patrol; at 0.01 a 1 s window's heading
+        error is about 1 degree (see `crowdmap.observations.LocalObservations`).
     """
 
     perception_range: float = 5.0
@@ -52,7 +53,7 @@ class SensorConfig:
     occlude_people: bool = True
     position_noise: float = 0.05
     detection_probability: float = 0.95
-    odometry_alpha: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.05)
+    odometry_alpha: tuple[float, float, float, float] = (0.01, 0.01, 0.01, 0.01)
 
 
 @dataclass(frozen=True)
