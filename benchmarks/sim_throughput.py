@@ -51,8 +51,8 @@ def engine_only(name: str, duration: float, seed: int) -> float:
     steps = round(duration / config.dt)
     start = time.perf_counter()
     for _ in range(steps):
-        positions, _, _ = engine.states()
-        targets, respawned, spots = crowd.targets(positions)
+        positions, velocities, _ = engine.states()
+        targets, respawned, spots = crowd.targets(positions, velocities, config.dt)
         engine.teleport(respawned, spots)
         engine.set_targets(targets)
         engine.step()

@@ -184,3 +184,46 @@ def test_local_observations_match_the_truth_with_perfect_sensors():
             checked += 1
         del k
     assert checked > 50
+
+
+def test_canteen_aisle_keeps_right_in_the_ground_truth_map():
+    from crowdmap.mapper import CrowdMapper
+    from crowdmap.sim.birdseye import BirdsEyeCamera
+
+    scene = load_scene("canteen")
+    episode = CrowdEpisode(scene)
+    _, truth = episode.reset(seed=0)
+    camera, mapper = BirdsEyeCamera(), CrowdMapper(extent=scene.bounds)
+    camera.add(truth)
+    for _ in range(600):
+        _, truth = episode.step([0.0, 0.0])
+        mapper.partial_fit(camera.add(truth))
+    flow = mapper.flow_map()
+    cols = slice(30, 60)  # mid-aisle, away from the entrance and the counter
+    south, north = flow.mode_angle[10, cols, 0], flow.mode_angle[13, cols, 0]
+    # The main flow south of the centre line heads east, north of it west.
+    assert np.nanmean(np.cos(south)) > 0.8
+    assert np.nanmean(np.cos(north)) < -0.8
+
+
+def test_same_seed_same_episode_across_processes():
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, numpy as np\n"
+        "from crowdmap.sim.scene import load_scene\n"
+        "from crowdmap.sim.episode import CrowdEpisode\n"
+        "e = CrowdEpisode(load_scene('canteen')); o, t = e.reset(seed=9)\n"
+        "for _ in range(50): o, t = e.step([0.5, 0.1])\n"
+        "h = hashlib.sha256(t.xy.tobytes() + t.robot_pose.tobytes() + o.lidar.tobytes()"
+        " + o.track_xy.tobytes() + o.odometry.tobytes())\n"
+        "print(h.hexdigest())\n"
+    )
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(2)
+    ]
+    assert runs[0] == runs[1] and len(runs[0].strip()) == 64

@@ -5,7 +5,7 @@ module only decides, every step, the point each person walks towards:
 
 - a loop walker heads for the next waypoint of its loop, shifted sideways by the person's
   lateral offset (uniform in [-width/2, width/2], plus ``keep_right`` to the right of the
-  direction of travel), and moves on when within `reach` of it;
+  direction of travel);
 - a flow walker goes from a random point of a source region through the ``via`` points to
   a random point of a sink region; when it arrives it is moved back to a free spot in a
   source region and starts a new journey, so every group keeps its size.
@@ -24,6 +24,10 @@ from crowdmap.sim.scene import FlowRoute, LoopRoute, Region, Scene
 
 #: A walker is at its waypoint within this distance, m.
 REACH = 1.0
+#: Slower than this, m/s, a walker counts as standing still.
+STILL_SPEED = 0.1
+#: A walker standing still this long, s, is stuck and replaced by a newcomer.
+STUCK_AFTER = 10.0
 #: Candidate spots tried per placement before settling for the least crowded one.
 _PLACEMENT_TRIES = 50
 
@@ -81,9 +85,12 @@ class Crowd:
         self._path: list[NDArray[np.float64]] = [np.empty((0, 2))] * n  # offset waypoints
         self._next = np.zeros(n, dtype=np.int64)  # index into _path of the current target
         self._target = np.zeros((n, 2))  # _path[i][_next[i]], kept in step
+        self._origin = np.zeros((n, 2))  # where the current leg started
         self._loops = np.array([isinstance(g.route, LoopRoute) for g in scene.pedestrians])
+        self._still = np.zeros(n)  # seconds each walker has been standing still
         self._segments = _static_segments(scene)
         self.n_respawns = 0
+        self.n_replaced = 0
 
     def __len__(self) -> int:
         return int(self.walkers.group.size)
@@ -100,7 +107,6 @@ class Crowd:
         """
         placed = np.empty((len(self), 2))
         for i in range(len(self)):
-            self._candidate_next: list[int] = []
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):
                 self._path[i] = _offset_path(
@@ -108,23 +114,27 @@ class Crowd:
                 )
             else:
                 self._path[i] = self._journey(i, g.route, start=None)
-            candidates = [self._point_on_path(i) for _ in range(_PLACEMENT_TRIES)]
-            best = self._least_crowded(candidates, placed[:i], self.walkers.radius[i])
-            placed[i] = candidates[best]
-            self._next[i] = self._candidate_next[best]
-            self._target[i] = self._path[i][self._next[i]]
+            placed[i] = self._place_on_path(i, placed[:i])
         return placed
 
-    def _point_on_path(self, i: int) -> NDArray[np.float64]:
-        """A uniform point along person i's path; remembers the index of the leg's end."""
+    def _place_on_path(self, i: int, others: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Put person i at the least crowded of several random points of its path."""
+        tries = [self._point_on_path(i) for _ in range(_PLACEMENT_TRIES)]
+        best = self._least_crowded([t[0] for t in tries], others, self.walkers.radius[i])
+        spot, self._next[i] = tries[best]
+        self._target[i] = self._path[i][self._next[i]]
+        self._origin[i] = spot
+        return spot
+
+    def _point_on_path(self, i: int) -> tuple[NDArray[np.float64], int]:
+        """A uniform point along person i's path, and the index of its leg's end."""
         path = self._path[i]
         closed = self._loops[self.walkers.group[i]]
         legs = np.concatenate((path, path[:1])) if closed else path
         length = np.linalg.norm(np.diff(legs, axis=0), axis=1)
         leg = int(self.rng.choice(length.size, p=length / length.sum()))
         u = self.rng.uniform()
-        self._candidate_next.append((leg + 1) % len(path))
-        return legs[leg] + u * (legs[leg + 1] - legs[leg])
+        return legs[leg] + u * (legs[leg + 1] - legs[leg]), (leg + 1) % len(path)
 
     def _journey(self, i: int, route: FlowRoute, start: NDArray[np.float64] | None) -> NDArray:
         """A new source -> via -> sink path for person i (starting at `start` if given)."""
@@ -157,13 +167,18 @@ class Crowd:
 
     # ------------------------------------------------------------------ steps
 
-    def targets(self, positions: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-        """Advance everyone who reached their target; respawn arrived flow walkers.
+    def targets(
+        self, positions: NDArray[np.float64], velocities: NDArray[np.float64], dt: float
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """Advance everyone who reached their target; respawn arrived flow walkers and
+        replace stuck walkers.
 
         Parameters
         ----------
-        positions
-            Current world positions, shape (N, 2), metres.
+        positions, velocities
+            Current world positions (m) and velocities (m/s), shape (N, 2) each.
+        dt
+            Time since the previous call, s.
 
         Returns
         -------
@@ -174,12 +189,41 @@ class Crowd:
         respawn_at : ndarray, shape (len(respawned), 2)
             Where they must be placed.
         """
-        p = np.asarray(positions, dtype=np.float64)
-        if p.shape != (len(self), 2):
-            raise InputError(f"positions: expected shape ({len(self)}, 2), got {p.shape}")
-        arrived = np.flatnonzero(np.linalg.norm(p - self._target, axis=1) < REACH)
+        p = np.asarray(positions, dtype=np.float64).copy()
+        if p.shape != (len(self), 2) or np.shape(velocities) != p.shape:
+            raise InputError(
+                f"positions, velocities: expected shape ({len(self)}, 2), got {p.shape}"
+            )
+        speed = np.linalg.norm(velocities, axis=1)
+        self._still = np.where(speed < STILL_SPEED, self._still + dt, 0.0)
+        # Arrived: near the target, or pushed past it (beyond the line through the target
+        # across the leg). Without the second test a walker shoved past its waypoint
+        # in a dense crowd turns back against the flow, and the flow jams.
+        leg = self._target - self._origin
+        passed = np.einsum("ij,ij->i", p - self._target, leg) > 0
+        near = np.linalg.norm(p - self._target, axis=1) < REACH
+        arrived = np.flatnonzero(near | passed)
         respawned, spots = [], []
+        stuck = np.flatnonzero(self._still >= STUCK_AFTER)
+        for i in stuck:
+            g = self.scene.pedestrians[self.walkers.group[i]]
+            if isinstance(g.route, LoopRoute):
+                spot = self._place_on_path(i, np.delete(p, i, axis=0))
+            else:
+                journey = self._journey(i, g.route, start=None)
+                spot = self._respawn_spot(i, g.route, p, journey[0])
+                self._path[i] = np.vstack((spot, journey[1:]))
+                self._next[i] = 1
+                self._origin[i] = spot
+                self._target[i] = self._path[i][1]
+            self._still[i] = 0.0
+            respawned.append(i)
+            spots.append(spot)
+            p[i] = spot
+        self.n_replaced += len(stuck)
+        arrived = np.setdiff1d(arrived, stuck)
         for i in arrived:
+            self._origin[i] = self._target[i]
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):
                 self._next[i] = (self._next[i] + 1) % len(self._path[i])
@@ -190,11 +234,12 @@ class Crowd:
                 spot = self._respawn_spot(i, g.route, p, source_path[0])
                 self._path[i] = np.vstack((spot, source_path[1:]))
                 self._next[i] = 1
+                self._origin[i] = spot
                 respawned.append(i)
                 spots.append(spot)
                 p[i] = spot
             self._target[i] = self._path[i][self._next[i]]
-        self.n_respawns += len(respawned)
+        self.n_respawns += len(respawned) - len(stuck)
         return (
             self.current_targets(),
             np.asarray(respawned, dtype=np.int64),

@@ -210,8 +210,8 @@ class CrowdEpisode:
         if v.shape != (2,):
             raise InputError(f"velocity: expected (vx, vy), got shape {v.shape}")
         engine = self._engine
-        positions, _, pose = engine.states()
-        targets, respawned, spots = self._crowd.targets(positions)
+        positions, velocities, pose = engine.states()
+        targets, respawned, spots = self._crowd.targets(positions, velocities, self.dt)
         engine.teleport(respawned, spots)
         engine.set_targets(targets)
         if respawned.size:
@@ -220,6 +220,13 @@ class CrowdEpisode:
         world_v = robot_to_world(v[None, :], (0.0, 0.0, pose[2]))[0]
         engine.command_robot(world_v)
         return self._sense(engine.step())
+
+    @property
+    def crowd(self) -> Crowd:
+        """The crowd's route state (read it for statistics such as ``n_replaced``)."""
+        if self._engine is None:
+            raise InputError("crowd: call reset(seed=...) first")
+        return self._crowd
 
     def park_robot(self) -> None:
         """Remove the robot from the scene for the rest of the episode (for measuring the

@@ -53,8 +53,8 @@ pedestrians:
     speed: {mean: 0.5, std: 0.1, min: 0.3, max: 0.8}
     route:
       # Up along the counter, back down a lane further west.
-      loop: [[91, 5], [91, 20], [88.5, 20], [88.5, 5]]
-      width: 0.8
+      loop: [[90.5, 6], [90.5, 19], [88, 19], [88, 6]]
+      width: 0.6
   - name: aisle-eastbound
     count: 57
     route:

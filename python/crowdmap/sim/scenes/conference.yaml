@@ -1,19 +1,19 @@
 name: conference
 description: >-
   A 100 x 50 m conference venue: two exhibition halls with nine booths each, joined by a
-  10 m north-south corridor through four doors. Visitors tour each hall; a sparse stream
+  10 m north-south corridor through four 6 m doors. Visitors tour each hall; a sparse stream
   walks between the halls through the corridor, keeping right. 0.045 pedestrians per
   square metre (225 people), as in the paper's Conference Venue scene.
 bounds: [0, 0, 100, 50]
 walls:
   - [[0, 0], [100, 0], [100, 50], [0, 50], [0, 0]]
-  # Corridor walls with doors at y 8-12 and 38-42 on both sides.
-  - [[45, 0], [45, 8]]
-  - [[45, 12], [45, 38]]
-  - [[45, 42], [45, 50]]
-  - [[55, 0], [55, 8]]
-  - [[55, 12], [55, 38]]
-  - [[55, 42], [55, 50]]
+  # Corridor walls with 6 m doors at y 7-13 and 37-43 on both sides.
+  - [[45, 0], [45, 7]]
+  - [[45, 13], [45, 37]]
+  - [[45, 43], [45, 50]]
+  - [[55, 0], [55, 7]]
+  - [[55, 13], [55, 37]]
+  - [[55, 43], [55, 50]]
 obstacles:
   - {name: booth-a1, polygon: [[8, 8], [12, 8], [12, 11], [8, 11], [8, 8]]}
   - {name: booth-a2, polygon: [[19, 8], [23, 8], [23, 11], [19, 11], [19, 8]]}
@@ -38,18 +38,19 @@ pedestrians:
     count: 70
     route:
       # A serpentine tour between the booth rows, back along the west wall.
-      loop: [[5, 5], [40, 5], [40, 17], [5, 17], [5, 30], [40, 30], [40, 45], [5, 45]]
+      loop: [[5, 5], [38, 5], [38, 17], [5, 17], [5, 30], [38, 30], [38, 45], [5, 45]]
       width: 2
   - name: visitors-hall-b
     count: 70
     route:
-      loop: [[60, 5], [95, 5], [95, 17], [60, 17], [60, 30], [95, 30], [95, 45], [60, 45]]
+      loop: [[62, 5], [95, 5], [95, 17], [62, 17], [62, 30], [95, 30], [95, 45], [62, 45]]
       width: 2
   - name: hall-a-to-b
     count: 42
     route:
+      # Straight through each door, then down the corridor.
       sources: [{center: [40, 40], size: [3, 3]}]
-      via: [[45, 40], [50, 37], [50, 13], [55, 10]]
+      via: [[43, 40], [47, 40], [50, 36], [50, 14], [53, 10], [57, 10]]
       sinks: [{center: [60, 10], size: [3, 3]}]
       width: 1
       keep_right: 1
@@ -57,7 +58,7 @@ pedestrians:
     count: 43
     route:
       sources: [{center: [60, 10], size: [3, 3]}]
-      via: [[55, 10], [50, 13], [50, 37], [45, 40]]
+      via: [[57, 10], [53, 10], [50, 14], [50, 36], [47, 40], [43, 40]]
       sinks: [{center: [40, 40], size: [3, 3]}]
       width: 1
       keep_right: 1
