@@ -113,7 +113,7 @@ class Crowd:
                     np.asarray(g.route.loop), self.walkers.offset[i], closed=True
                 )
             else:
-                self._path[i] = self._journey(i, g.route, start=None)
+                self._path[i] = self._journey(i, g.route)
             placed[i] = self._place_on_path(i, placed[:i])
         return placed
 
@@ -136,11 +136,11 @@ class Crowd:
         u = self.rng.uniform()
         return legs[leg] + u * (legs[leg + 1] - legs[leg]), (leg + 1) % len(path)
 
-    def _journey(self, i: int, route: FlowRoute, start: NDArray[np.float64] | None) -> NDArray:
-        """A new source -> via -> sink path for person i (starting at `start` if given)."""
+    def _journey(self, i: int, route: FlowRoute) -> NDArray[np.float64]:
+        """A new source -> via -> sink path for person i."""
         journeys = route.journeys()
         source, sink = journeys[int(self.rng.integers(len(journeys)))]
-        a = _uniform_in(source, self.rng) if start is None else start
+        a = _uniform_in(source, self.rng)
         b = _uniform_in(sink, self.rng)
         if route.via:
             via = _offset_path(
@@ -204,18 +204,13 @@ class Crowd:
         near = np.linalg.norm(p - self._target, axis=1) < REACH
         arrived = np.flatnonzero(near | passed)
         respawned, spots = [], []
-        stuck = np.flatnonzero(self._still >= STUCK_AFTER)
+        stuck = np.flatnonzero(self._still >= STUCK_AFTER - 1e-9)
         for i in stuck:
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):
                 spot = self._place_on_path(i, np.delete(p, i, axis=0))
             else:
-                journey = self._journey(i, g.route, start=None)
-                spot = self._respawn_spot(i, g.route, p, journey[0])
-                self._path[i] = np.vstack((spot, journey[1:]))
-                self._next[i] = 1
-                self._origin[i] = spot
-                self._target[i] = self._path[i][1]
+                spot = self._new_journey(i, g.route, p)
             self._still[i] = 0.0
             respawned.append(i)
             spots.append(spot)
@@ -230,11 +225,7 @@ class Crowd:
             elif self._next[i] + 1 < len(self._path[i]):
                 self._next[i] += 1
             else:
-                source_path = self._journey(i, g.route, start=None)
-                spot = self._respawn_spot(i, g.route, p, source_path[0])
-                self._path[i] = np.vstack((spot, source_path[1:]))
-                self._next[i] = 1
-                self._origin[i] = spot
+                spot = self._new_journey(i, g.route, p)
                 respawned.append(i)
                 spots.append(spot)
                 p[i] = spot
@@ -246,9 +237,20 @@ class Crowd:
             np.asarray(spots, dtype=np.float64).reshape(-1, 2),
         )
 
+    def _new_journey(self, i: int, route: FlowRoute, positions: NDArray[np.float64]) -> NDArray:
+        """Send flow walker i on a new journey from a free spot of a source; returns it."""
+        journey = self._journey(i, route)
+        spot = self._respawn_spot(i, route, positions, journey[0])
+        self._path[i] = np.vstack((spot, journey[1:]))
+        self._next[i] = 1
+        self._origin[i] = spot
+        self._target[i] = self._path[i][1]
+        return spot
+
     def _respawn_spot(
         self, i: int, route: FlowRoute, positions: NDArray[np.float64], first: NDArray
     ) -> NDArray[np.float64]:
+        """A free spot in the source region containing `first` (or `first` itself)."""
         source = min(route.sources, key=lambda s: np.hypot(*(np.asarray(s.center) - first)))
         candidates = [first] + [_uniform_in(source, self.rng) for _ in range(_PLACEMENT_TRIES)]
         near = np.linalg.norm(positions - first, axis=1) < max(source.size) + 2.0
