@@ -6,11 +6,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from matplotlib.patches import Polygon as PolygonPatch
 
 from crowdmap.errors import InputError
+from crowdmap.flowmap import FlowMap
+from crowdmap.mapper import CrowdMapper
+from crowdmap.observations import LocalObservations, robot_to_world_observations
 from crowdmap.sim.run import RunFile
 from crowdmap.sim.scene import FlowRoute, LoopRoute, Scene
 
@@ -122,8 +126,12 @@ def plot_scene(scene: Scene, title: str | None = None, routes: bool = True) -> F
     return fig
 
 
-def animate_run(run: RunFile, path: Path, every: float = 0.5, fps: int = 10) -> Path:
-    """Write an animation of a recorded run: pedestrians, the robot and its perception range.
+def animate_run(
+    run: RunFile, path: Path, every: float = 0.5, fps: int = 10, show_map: bool = True
+) -> Path:
+    """Write an animation of a recorded run: pedestrians, the robot, its perception range
+    and, with `show_map`, the crowd-flow map the robot builds from what it has seen so far
+    (its tracker's detections, placed with its true pose, fused by a default `CrowdMapper`).
 
     Parameters
     ----------
@@ -135,6 +143,8 @@ def animate_run(run: RunFile, path: Path, every: float = 0.5, fps: int = 10) -> 
         Simulated seconds between frames.
     fps
         Frames per second of the animation (so it plays at ``every * fps`` x real time).
+    show_map
+        Draw the robot's map as it grows (arrows: mode directions, length: weight).
     """
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 
@@ -155,9 +165,18 @@ def animate_run(run: RunFile, path: Path, every: float = 0.5, fps: int = 10) -> 
     order = np.argsort(run.ped_t, kind="stable")
     bounds = np.searchsorted(run.ped_t[order], run.time - 1e-9)
     bounds = np.r_[bounds, order.size]
+    builder = _MapReplay(run) if show_map else None
+    arrows: list = []
 
     def draw(f: int) -> tuple:
         k = int(index[f])
+        if builder is not None:
+            flow_map = builder.until(k)
+            for artist in arrows:
+                artist.remove()
+            arrows.clear()
+            if flow_map is not None:
+                arrows.append(_quiver(ax, flow_map))
         members = order[bounds[k] : bounds[k + 1]]
         people.set_offsets(run.ped_xy[members])
         pose = run.robot_pose[k]
@@ -171,3 +190,57 @@ def animate_run(run: RunFile, path: Path, every: float = 0.5, fps: int = 10) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     animation.save(path, writer=writer, dpi=80)
     return path
+
+
+class _MapReplay:
+    """Rebuild the robot's online map from a run's recorded detections, step by step."""
+
+    def __init__(self, run: RunFile) -> None:
+        self.run = run
+        self.local = LocalObservations()
+        self.mapper = CrowdMapper(extent=run.scene.bounds)
+        self.done = 0
+        order = np.argsort(run.seen_t, kind="stable")
+        self.order = order
+        self.bounds = np.r_[np.searchsorted(run.seen_t[order], run.time - 1e-9), order.size]
+
+    def until(self, k: int) -> FlowMap | None:
+        """The map after the recorded steps up to index `k` (None while still empty)."""
+        run = self.run
+        new = []
+        for j in range(self.done, k + 1):
+            rows = self.order[self.bounds[j] : self.bounds[j + 1]]
+            starts, obs = self.local.add(
+                run.time[j], run.seen_id[rows], run.seen_xy[rows], run.odometry[j]
+            )
+            if obs.size:
+                at = run.robot_pose[np.searchsorted(run.time, starts - 1e-9)]
+                new.append(robot_to_world_observations(obs, at))
+        self.done = k + 1
+        if new:
+            self.mapper.partial_fit(np.concatenate(new))
+        if not self.mapper.n_observations_ or self.mapper.n_observations_ == self.mapper.n_outside_:
+            return None
+        return self.mapper.flow_map()
+
+
+def _quiver(ax: Axes, flow_map: FlowMap):
+    """Arrows for a map's modes (length = weight), drawn under the people."""
+    present = ~np.isnan(flow_map.mode_angle)
+    centers = np.broadcast_to(flow_map.grid.cell_centers()[:, :, None, :], (*present.shape, 2))[
+        present
+    ]
+    length = flow_map.mode_weight[present] * 0.9 * flow_map.grid.resolution
+    angle = flow_map.mode_angle[present]
+    return ax.quiver(
+        centers[:, 0],
+        centers[:, 1],
+        length * np.cos(angle),
+        length * np.sin(angle),
+        color="tab:green",
+        angles="xy",
+        scale_units="xy",
+        scale=1,
+        width=0.003,
+        zorder=4,
+    )
