@@ -27,12 +27,9 @@ from numpy.typing import ArrayLike, NDArray
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.geometry import world_to_robot, wrap_angle
+from crowdmap.localization.motion import IN_PLACE_TRANSLATION, compose, decompose, sample_motion
 
 __all__ = ["IN_PLACE_TRANSLATION", "PedestrianTracker", "WheelOdometry"]
-
-#: Below this translation, m, an odometry increment counts as an in-place rotation for the
-#: noise model (as in AMCL): its bearing is meaningless, so it adds no rotation noise.
-IN_PLACE_TRANSLATION = 0.01
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -76,15 +73,6 @@ def _non_negative(value: float, name: str) -> float:
     if v < 0:
         raise InputError(f"{name}: expected a number >= 0, got {value!r}")
     return v
-
-
-def _fold(angle: float) -> float:
-    """Distance of a wrapped angle from the nearest of 0 and pi, in [0, pi/2].
-
-    AMCL's trick to treat backward motion (rot1 near pi) like forward motion.
-    """
-    a = abs(angle)
-    return min(a, math.pi - a)
 
 
 # ---------------------------------------------------------------------------- tracker
@@ -465,26 +453,9 @@ class WheelOdometry:
         ndarray
             Shape (3,): the odometry's pose after the step, odometry frame.
         """
-        rot1, trans, rot2 = self.increment(
-            _pose(true_pose_prev, "true_pose_prev"), _pose(true_pose, "true_pose")
-        )
-        if trans < IN_PLACE_TRANSLATION:
-            r1 = 0.0
-            r2 = _fold(float(wrap_angle(rot1 + rot2)))
-        else:
-            r1, r2 = _fold(rot1), _fold(rot2)
-        t2 = trans * trans
-        std = np.sqrt(
-            [
-                self.alpha1 * r1 * r1 + self.alpha2 * t2,
-                self.alpha3 * t2 + self.alpha4 * (r1 * r1 + r2 * r2),
-                self.alpha1 * r2 * r2 + self.alpha2 * t2,
-            ]
-        )
-        e = self._rng.standard_normal(3) * std
-        self._pose = self.apply_increment(
-            self._pose, rot1 - float(e[0]), trans - float(e[1]), rot2 - float(e[2])
-        )
+        alpha = (self.alpha1, self.alpha2, self.alpha3, self.alpha4)
+        prev, now = _pose(true_pose_prev, "true_pose_prev"), _pose(true_pose, "true_pose")
+        self._pose = sample_motion(self._pose[None, :], prev, now, alpha, self._rng)[0]
         return self.pose
 
     @staticmethod
@@ -506,13 +477,8 @@ class WheelOdometry:
         rot2 : float
             Radians in (-pi, pi]: turn from the direction of travel to ``theta_b``.
         """
-        a = _pose(pose_a, "pose_a")
-        b = _pose(pose_b, "pose_b")
-        dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
-        trans = math.hypot(dx, dy)
-        rot1 = float(wrap_angle(math.atan2(dy, dx) - a[2])) if trans > 0 else 0.0
-        rot2 = float(wrap_angle(b[2] - a[2] - rot1))
-        return rot1, trans, rot2
+        rot1, trans, rot2 = decompose(_pose(pose_a, "pose_a"), _pose(pose_b, "pose_b"))
+        return float(rot1), float(trans), float(rot2)
 
     @staticmethod
     def apply_increment(
@@ -534,14 +500,5 @@ class WheelOdometry:
             theta + rot1 + rot2]``, theta wrapped to (-pi, pi].
         """
         p = _pose(pose, "pose")
-        r1 = _finite(rot1, "rot1")
-        t = _finite(trans, "trans")
-        r2 = _finite(rot2, "rot2")
-        heading = float(p[2]) + r1
-        return np.array(
-            [
-                p[0] + t * math.cos(heading),
-                p[1] + t * math.sin(heading),
-                float(wrap_angle(heading + r2)),
-            ]
-        )
+        r1, t, r2 = _finite(rot1, "rot1"), _finite(trans, "trans"), _finite(rot2, "rot2")
+        return compose(p, r1, t, r2)

@@ -1,0 +1,7 @@
+"""Localization: a particle filter and its motion and measurement models.
+
+- `motion`: the differential-drive odometry motion model (AMCL's, Probabilistic Robotics'
+  sample_motion_model_odometry), vectorised over particles;
+- `particle_filter`: `ParticleFilter`, augmented MCL with low-variance resampling;
+- `flow_model`: the paper's flow-matching measurement model, calibrated and robust.
+"""
