@@ -29,8 +29,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     print(f"{args.duration:g} s per scene, seed {args.seed}")
-    print(f"{'scene':12s} {'target':>7s} {'density min..max':>17s} {'speed':>6s} "
-          f"{'still>=5s':>9s} {'replaced':>9s} {'per min':>8s}")
+    print(
+        f"{'scene':12s} {'target':>7s} {'density min..max':>17s} {'speed':>6s} "
+        f"{'still>=5s':>9s} {'replaced':>9s} {'per min':>8s}"
+    )
     for name in builtin_scenes():
         scene = load_scene(name)
         episode = CrowdEpisode(scene)
@@ -41,17 +43,23 @@ def main() -> None:
         densities, speeds = [], []
         for _ in range(round(args.duration / episode.dt)):
             _, truth = episode.step([0.0, 0.0])
-            inside = ((truth.xy[:, 0] >= x0) & (truth.xy[:, 0] <= x1)
-                      & (truth.xy[:, 1] >= y0) & (truth.xy[:, 1] <= y1))
+            inside = (
+                (truth.xy[:, 0] >= x0)
+                & (truth.xy[:, 0] <= x1)
+                & (truth.xy[:, 1] >= y0)
+                & (truth.xy[:, 1] <= y1)
+            )
             densities.append(inside.sum() / scene.area)
             speed = np.linalg.norm(truth.velocity, axis=1)
             speeds.append(speed.mean())
             still = np.where(speed < STILL, still + episode.dt, 0.0)
             ever |= still >= 5.0
         replaced = episode.crowd.n_replaced
-        print(f"{name:12s} {scene.density:7.3f} {min(densities):8.3f}..{max(densities):.3f} "
-              f"{np.mean(speeds):6.2f} {int(ever.sum()):9d} {replaced:9d} "
-              f"{replaced / (args.duration / 60):8.2f}")
+        print(
+            f"{name:12s} {scene.density:7.3f} {min(densities):8.3f}..{max(densities):.3f} "
+            f"{np.mean(speeds):6.2f} {int(ever.sum()):9d} {replaced:9d} "
+            f"{replaced / (args.duration / 60):8.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -1,0 +1,192 @@
+"""Localization on real recorded crowds: a virtual robot walks a recorded pedestrian's path.
+
+After time `start`, the robot follows one recorded pedestrian's track (its pose: the track's
+positions, its heading: the direction of travel). It sees the other recorded pedestrians
+within its perception range (no occlusion, exact positions), builds 1 s robot-frame
+observations from them with its own odometry (`LocalObservations`), and gets that odometry
+from its true motion with AMCL-style noise. CrowdLocalizer (a `ParticleFilter` with the
+`FlowMatchingModel`) then localizes against a flow map built from the recording before
+`start`; pure odometry is the baseline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from crowdmap.errors import InputError
+from crowdmap.flowmap import FlowMap
+from crowdmap.geometry import angle_difference, robot_to_world, world_to_robot, wrap_angle
+from crowdmap.localization.flow_model import FlowMatchingModel
+from crowdmap.localization.motion import sample_motion
+from crowdmap.localization.particle_filter import ParticleFilter
+from crowdmap.observations import LocalObservations
+from crowdmap.tracks import Tracks
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Settings of a replay (metres, seconds, radians)."""
+
+    perception_range: float = 5.0
+    n_particles: int = 500
+    odometry_alpha: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.05)
+    filter_alpha: tuple[float, float, float, float] = (0.1, 0.1, 0.1, 0.1)
+    init_std: tuple[float, float, float] = (0.5, 0.5, 0.2)
+    score: str = "calibrated"
+    floor: float = 0.2
+    empty: float = 0.0
+    min_duration: float = 20.0
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Errors over the replayed trajectory.
+
+    Attributes
+    ----------
+    track_id : int
+        The recorded pedestrian the robot followed.
+    time : (T,)
+        Step times, s.
+    truth, odometry, crowd : (T, 3)
+        True poses, the odometry's (in the world, from the true start) and CrowdLocalizer's.
+    """
+
+    track_id: int
+    time: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    odometry: NDArray[np.float64]
+    crowd: NDArray[np.float64]
+
+    def errors(self, method: str) -> dict[str, float]:
+        """``mse`` (m², mean over the trajectory), ``rmse`` (m), ``final_error`` (m) and
+        ``heading_error`` (mean, rad) of ``"odometry"`` or ``"crowd"``."""
+        est = getattr(self, method)
+        d = np.hypot(*(est[:, :2] - self.truth[:, :2]).T)
+        return {
+            "mse": float(np.mean(d**2)),
+            "rmse": float(np.sqrt(np.mean(d**2))),
+            "final_error": float(d[-1]),
+            "heading_error": float(np.mean(angle_difference(est[:, 2], self.truth[:, 2]))),
+        }
+
+
+def pick_track(tracks: Tracks, start: float, min_duration: float) -> int:
+    """The pedestrian who walks the farthest after `start`, among those in view for at
+    least `min_duration` seconds (a standing person would not move the robot; ties go to
+    the lowest id)."""
+    best, best_walk = None, 0.0
+    for pid, t, xy in tracks.split():
+        after = t >= start
+        if np.count_nonzero(after) < 2 or t[after][-1] - t[after][0] < min_duration:
+            continue
+        walk = float(np.sum(np.hypot(*np.diff(xy[after], axis=0).T)))
+        if walk > best_walk:
+            best, best_walk = pid, walk
+    if best is None:
+        raise InputError(
+            f"{tracks.source}: no pedestrian is in view {min_duration:g} s or more after "
+            f"t = {start:g} s; choose an earlier --from or a track with --track"
+        )
+    return int(best)
+
+
+def replay_localize(
+    tracks: Tracks,
+    flow_map: FlowMap,
+    start: float,
+    track_id: int | None = None,
+    config: ReplayConfig | None = None,
+    seed: int = 0,
+) -> ReplayResult:
+    """Replay one recorded pedestrian as a robot and localize it (see the module docstring).
+
+    Raises
+    ------
+    InputError
+        If the track does not exist, is too short after `start`, or leaves nothing to see.
+    """
+    cfg = config or ReplayConfig()
+    pid = pick_track(tracks, start, cfg.min_duration) if track_id is None else int(track_id)
+    mine = (tracks.id == pid) & (tracks.t >= start)
+    if np.count_nonzero(mine) < 3:
+        raise InputError(f"track {pid}: fewer than 3 samples after t = {start:g} s")
+    times, xy = tracks.t[mine], tracks.xy[mine]
+    truth = np.column_stack((xy, _headings(xy)))
+    others = tracks.id != pid
+
+    rng = np.random.default_rng(seed)
+    odometry = np.empty_like(truth)
+    odometry[0] = truth[0]  # the odometry frame starts at the true start pose
+    for k in range(1, len(truth)):
+        odometry[k] = sample_motion(
+            odometry[k - 1][None], truth[k - 1], truth[k], cfg.odometry_alpha, rng
+        )[0]
+
+    model = FlowMatchingModel(flow_map, score=cfg.score, floor=cfg.floor, empty=cfg.empty)
+    walkable = np.argwhere(flow_map.cell_count > 0)
+    pf = ParticleFilter(
+        cfg.n_particles, cfg.filter_alpha, random_pose=_sampler(flow_map, walkable), seed=seed
+    )
+    pf.initialize(truth[0], cfg.init_std)
+    local = LocalObservations(dt=1.0, max_gap=0.5)
+    odom_at: dict[float, NDArray[np.float64]] = {}
+    estimates = np.empty_like(truth)
+    for k, t in enumerate(times):
+        if k:
+            pf.predict(odometry[k - 1], odometry[k])
+        at_t = others & (np.abs(tracks.t - t) < 1e-6)
+        seen = at_t & (np.hypot(*(tracks.xy - truth[k, :2]).T) <= cfg.perception_range)
+        odom_at[float(t)] = odometry[k]
+        starts, obs = local.add(
+            float(t), tracks.id[seen], world_to_robot(tracks.xy[seen], truth[k]), odometry[k]
+        )
+        if obs.size and pf.wants_update:
+            pf.update(
+                model.log_likelihood(pf.particles, _to_now(obs, starts, odom_at, odometry[k]))
+            )
+        estimates[k] = pf.estimate().pose
+    return ReplayResult(pid, times, truth, odometry, estimates)
+
+
+def _headings(xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Direction of travel at each sample (central differences; held while standing)."""
+    d = np.gradient(xy, axis=0)
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    moving = np.hypot(d[:, 0], d[:, 1]) > 0.02
+    for i in range(1, len(heading)):
+        if not moving[i]:
+            heading[i] = heading[i - 1]
+    return wrap_angle(heading)
+
+
+def _to_now(
+    obs: NDArray[np.float64],
+    starts: NDArray[np.float64],
+    odom_at: dict[float, NDArray[np.float64]],
+    odom_now: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Re-express observations made in the robot frame at their start in today's frame."""
+    out = obs.copy()
+    for i, t0 in enumerate(starts):
+        then = odom_at[float(t0)]
+        world = robot_to_world(obs[i : i + 1, :2], then)
+        out[i, :2] = world_to_robot(world, odom_now)[0]
+        out[i, 3] = wrap_angle(obs[i, 3] + then[2] - odom_now[2])
+    return out
+
+
+def _sampler(flow_map: FlowMap, cells: NDArray[np.int64]):
+    """Uniform random poses over the cells where people were seen."""
+    grid = flow_map.grid
+
+    def sample(n: int, rng: np.random.Generator) -> NDArray[np.float64]:
+        pick = cells[rng.integers(len(cells), size=n)]
+        x = grid.origin[0] + (pick[:, 1] + rng.uniform(size=n)) * grid.resolution
+        y = grid.origin[1] + (pick[:, 0] + rng.uniform(size=n)) * grid.resolution
+        return np.column_stack((x, y, rng.uniform(-np.pi, np.pi, n)))
+
+    return sample

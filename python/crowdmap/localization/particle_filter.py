@@ -1,0 +1,241 @@
+"""A particle filter for a robot's pose (x, y, theta): augmented Monte Carlo localization.
+
+The filter is sensor-agnostic: `ParticleFilter.predict` moves the particles with the
+odometry motion model (`crowdmap.localization.motion`), `ParticleFilter.update` weighs
+them with any measurement model's log-likelihoods. As in AMCL:
+
+- measurement updates run only after the robot has moved `update_min_d` metres or turned
+  `update_min_a` radians since the last one (`ParticleFilter.wants_update`);
+- particles are resampled (low-variance / systematic resampling) when the effective sample
+  size drops below `resample_threshold` times the particle count;
+- short- and long-term averages of the measurement likelihood (`recovery_alpha_fast`,
+  `recovery_alpha_slow`) detect a lost or kidnapped robot, and a share
+  max(0, 1 - w_fast / w_slow) of the resampled particles is then drawn at random poses.
+
+The measurement models here return likelihoods normalised so that a random pose scores
+about 1 per observation, so these averages compare across steps with different numbers
+of observations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from crowdmap._validation import as_array
+from crowdmap.errors import InputError
+from crowdmap.geometry import wrap_angle
+from crowdmap.localization.motion import decompose, sample_motion
+
+#: Draws n random poses, shape (n, 3), for global initialisation and recovery.
+PoseSampler = Callable[[int, np.random.Generator], NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The filter's pose estimate.
+
+    Attributes
+    ----------
+    pose : (3,)
+        Weighted mean position and circular mean heading.
+    covariance : (3, 3)
+        Weighted covariance of (x, y, theta), heading deviations wrapped.
+    """
+
+    pose: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+
+
+class ParticleFilter:
+    """Augmented MCL over poses (x, y, theta).
+
+    Parameters
+    ----------
+    n_particles
+        Particle count (the paper's n_p = 500).
+    alpha
+        Odometry motion-model noise alpha1..alpha4 (nav2 AMCL's meaning and defaults).
+    update_min_d, update_min_a
+        Motion (m, rad) since the last measurement update before the next one.
+    resample_threshold
+        Resample when the effective sample size falls below this share of the particles.
+    recovery_alpha_slow, recovery_alpha_fast
+        Rates of the long- and short-term likelihood averages (AMCL's defaults 0.001 and
+        0.1); 0 disables recovery.
+    random_pose
+        Sampler of random poses (uniform over the map's free space, say) for recovery and
+        global initialisation; required when recovery is on.
+    seed
+        Seed of every random draw.
+    """
+
+    def __init__(
+        self,
+        n_particles: int = 500,
+        alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.2),
+        update_min_d: float = 0.25,
+        update_min_a: float = 0.2,
+        resample_threshold: float = 0.5,
+        recovery_alpha_slow: float = 0.001,
+        recovery_alpha_fast: float = 0.1,
+        random_pose: PoseSampler | None = None,
+        seed: int = 0,
+    ) -> None:
+        if int(n_particles) != n_particles or n_particles < 1:
+            raise InputError(f"n_particles: expected an integer >= 1, got {n_particles!r}")
+        if len(alpha) != 4 or any(not np.isfinite(a) or a < 0 for a in alpha):
+            raise InputError(f"alpha: expected four noise values >= 0, got {alpha!r}")
+        for name, value in (("update_min_d", update_min_d), ("update_min_a", update_min_a)):
+            if not (np.isfinite(value) and value >= 0):
+                raise InputError(f"{name}: expected a value >= 0, got {value!r}")
+        if not 0.0 <= resample_threshold <= 1.0:
+            raise InputError(f"resample_threshold: expected [0, 1], got {resample_threshold!r}")
+        if not 0.0 <= recovery_alpha_slow < recovery_alpha_fast <= 1.0 and not (
+            recovery_alpha_slow == recovery_alpha_fast == 0.0
+        ):
+            raise InputError(
+                "recovery_alpha_slow, recovery_alpha_fast: expected 0 <= slow < fast <= 1 "
+                f"(or both 0), got {recovery_alpha_slow!r}, {recovery_alpha_fast!r}"
+            )
+        self.recovery = recovery_alpha_fast > 0
+        if self.recovery and random_pose is None:
+            raise InputError("random_pose: recovery needs a sampler of random poses")
+        self.n_particles = int(n_particles)
+        self.alpha = tuple(float(a) for a in alpha)
+        self.update_min_d, self.update_min_a = float(update_min_d), float(update_min_a)
+        self.resample_threshold = float(resample_threshold)
+        self.alpha_slow, self.alpha_fast = float(recovery_alpha_slow), float(recovery_alpha_fast)
+        self.random_pose = random_pose
+        self.rng = np.random.default_rng(seed)
+        self.particles = np.zeros((self.n_particles, 3))
+        self.log_weights = np.zeros(self.n_particles)
+        self.w_slow = self.w_fast = 0.0
+        self._moved_d = self._moved_a = 0.0
+        self.n_updates = self.n_resamples = self.n_injected = 0
+
+    # ------------------------------------------------------------- initialise
+
+    def initialize(self, pose: ArrayLike, std: ArrayLike = (0.5, 0.5, 0.2)) -> None:
+        """Particles around a known pose: Gaussian with `std` (m, m, rad) per axis."""
+        p = as_array(pose, "pose")
+        sd = as_array(std, "std")
+        if p.shape != (3,) or sd.shape != (3,) or np.any(sd < 0):
+            raise InputError("pose, std: expected (x, y, theta) and three std values >= 0")
+        self.particles = p + self.rng.standard_normal((self.n_particles, 3)) * sd
+        self.particles[:, 2] = wrap_angle(self.particles[:, 2])
+        self.log_weights = np.zeros(self.n_particles)
+
+    def initialize_global(self) -> None:
+        """Particles spread over the map with `random_pose` (global localization)."""
+        if self.random_pose is None:
+            raise InputError("random_pose: global initialisation needs a pose sampler")
+        self.particles = self.random_pose(self.n_particles, self.rng)
+        self.log_weights = np.zeros(self.n_particles)
+
+    # ------------------------------------------------------------------ steps
+
+    def predict(self, odom_prev: ArrayLike, odom_now: ArrayLike) -> None:
+        """Move every particle by the odometry increment, with motion noise."""
+        self.particles = sample_motion(self.particles, odom_prev, odom_now, self.alpha, self.rng)
+        rot1, trans, rot2 = decompose(odom_prev, odom_now)
+        self._moved_d += float(trans)
+        self._moved_a += abs(float(wrap_angle(rot1 + rot2)))
+
+    @property
+    def wants_update(self) -> bool:
+        """Whether the robot moved enough since the last measurement update."""
+        return self._moved_d >= self.update_min_d or self._moved_a >= self.update_min_a
+
+    def update(self, log_likelihood: NDArray[np.float64]) -> None:
+        """Weigh the particles by a measurement's log-likelihoods, shape (P,); resample
+        (with random injection when the robot seems lost) if the weights degenerate.
+
+        Non-finite log-likelihoods count as the lowest finite one: an all-impossible
+        measurement leaves the weights as they were instead of producing NaN.
+        """
+        ll = np.asarray(log_likelihood, dtype=np.float64)
+        if ll.shape != (self.n_particles,):
+            raise InputError(
+                f"log_likelihood: expected shape ({self.n_particles},), got {ll.shape}"
+            )
+        finite = np.isfinite(ll)
+        if not finite.any():
+            return
+        ll = np.where(finite, ll, ll[finite].min())
+        self._moved_d = self._moved_a = 0.0
+        self.n_updates += 1
+        w = _normalised(self.log_weights)
+        # Weighted mean likelihood of this measurement (AMCL's w_avg), in log space.
+        log_avg = _logsumexp(ll + np.log(np.maximum(w, 1e-300)))
+        avg = float(np.exp(np.clip(log_avg, -700.0, 700.0)))
+        if self.recovery:
+            self.w_slow = (
+                avg if self.w_slow == 0 else self.w_slow + self.alpha_slow * (avg - self.w_slow)
+            )
+            self.w_fast = (
+                avg if self.w_fast == 0 else self.w_fast + self.alpha_fast * (avg - self.w_fast)
+            )
+        self.log_weights = self.log_weights + ll
+        self.log_weights -= self.log_weights.max()
+        if self.effective_sample_size < self.resample_threshold * self.n_particles:
+            self._resample()
+
+    @property
+    def weights(self) -> NDArray[np.float64]:
+        """Normalised weights, shape (P,)."""
+        return _normalised(self.log_weights)
+
+    @property
+    def effective_sample_size(self) -> float:
+        """1 / sum(w^2) of the normalised weights."""
+        w = self.weights
+        return float(1.0 / np.sum(w * w))
+
+    def _resample(self) -> None:
+        n = self.n_particles
+        inject = 0
+        if self.recovery and self.w_slow > 0:
+            share = max(0.0, 1.0 - self.w_fast / self.w_slow)
+            inject = int(self.rng.binomial(n, min(share, 1.0)))
+        keep = n - inject
+        positions = (self.rng.uniform() + np.arange(keep)) / max(keep, 1)
+        index = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n - 1)
+        particles = self.particles[index]
+        if inject:
+            assert self.random_pose is not None
+            particles = np.vstack((particles, self.random_pose(inject, self.rng)))
+            # Start the averages afresh, as AMCL does after injecting.
+            self.w_slow = self.w_fast = 0.0
+        self.particles = particles
+        self.log_weights = np.zeros(n)
+        self.n_resamples += 1
+        self.n_injected += inject
+
+    # --------------------------------------------------------------- estimate
+
+    def estimate(self) -> Estimate:
+        """Weighted mean pose (circular mean heading) and covariance."""
+        w = self.weights
+        x, y = w @ self.particles[:, 0], w @ self.particles[:, 1]
+        heading = float(
+            np.arctan2(w @ np.sin(self.particles[:, 2]), w @ np.cos(self.particles[:, 2]))
+        )
+        mean = np.array([x, y, heading])
+        d = self.particles - mean
+        d[:, 2] = wrap_angle(d[:, 2])
+        covariance = (d * w[:, None]).T @ d
+        return Estimate(mean, covariance)
+
+
+def _normalised(log_weights: NDArray[np.float64]) -> NDArray[np.float64]:
+    w = np.exp(log_weights - log_weights.max())
+    return w / w.sum()
+
+
+def _logsumexp(values: NDArray[np.float64]) -> float:
+    m = float(values.max())
+    return m + float(np.log(np.sum(np.exp(values - m))))
