@@ -27,6 +27,7 @@ SETTINGS = {
     "calibrated, empty neutral": ReplayConfig(empty=1.0),
     "paper q, floor 0.2": ReplayConfig(score="paper"),
     "paper q, naive product": ReplayConfig(score="paper", floor=0.0),
+    "calibrated + recovery": ReplayConfig(recovery=(0.01, 0.2)),
 }
 
 

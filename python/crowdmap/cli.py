@@ -260,6 +260,60 @@ def evaluate_map_command(
     )
 
 
+@app.command("replay-localize")
+def replay_localize_command(
+    data: Annotated[Path, typer.Argument(help="A recording (obsmat.txt or a dataset folder).")],
+    map_path: Annotated[Path, typer.Option("--map", help="Flow map built before --from (.npz).")],
+    fmt: FormatOpt = Format.obsmat,
+    frame_rate: FrameRateOpt = None,
+    start: Annotated[
+        float,
+        typer.Option(
+            "--from",
+            help="Replay after this time, s from the first frame; build the "
+            "map with `crowdmap map ... --until` the same time.",
+        ),
+    ] = 0.0,
+    track: Annotated[
+        str,
+        typer.Option(
+            "--track",
+            help="Pedestrian id to walk as the robot, or auto "
+            "(whoever walks farthest after --from).",
+        ),
+    ] = "auto",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Localize a virtual robot walking a recorded pedestrian's path, from the crowd alone."""
+    from crowdmap.experiments.replay import replay_localize
+
+    tracks = read_tracks(data, fmt.value, frame_rate)
+    flow_map = FlowMap.load(map_path)
+    if track != "auto" and not track.isdigit():
+        raise InputError(f"--track: expected a pedestrian id or auto, got {track!r}")
+    track_id = None if track == "auto" else int(track)
+    if track_id is not None and not np.any(tracks.id == track_id):
+        raise InputError(f"--track: {data} has no pedestrian {track_id}")
+    result = replay_localize(tracks, flow_map, start + float(tracks.t.min()), track_id, seed=seed)
+    report = {
+        "track": result.track_id,
+        "duration": float(result.time[-1] - result.time[0]),
+        "odometry": result.errors("odometry"),
+        "crowd": result.errors("crowd"),
+    }
+    if as_json:
+        typer.echo(json.dumps(report))
+        return
+    typer.echo(f"track {report['track']}, {report['duration']:.1f} s after t = {start:g} s")
+    for method in ("odometry", "crowd"):
+        e = report[method]
+        typer.echo(
+            f"  {method:9s} rmse {e['rmse']:.2f} m   mse {e['mse']:.2f} m²   "
+            f"final {e['final_error']:.2f} m   heading {np.rad2deg(e['heading_error']):.1f} deg"
+        )
+
+
 cli_sim.register(app)
 
 

@@ -38,6 +38,7 @@ class ReplayConfig:
     score: str = "calibrated"
     floor: float = 0.2
     empty: float = 0.0
+    recovery: tuple[float, float] = (0.0, 0.0)
     min_duration: float = 20.0
 
 
@@ -129,7 +130,12 @@ def replay_localize(
     model = FlowMatchingModel(flow_map, score=cfg.score, floor=cfg.floor, empty=cfg.empty)
     walkable = np.argwhere(flow_map.cell_count > 0)
     pf = ParticleFilter(
-        cfg.n_particles, cfg.filter_alpha, random_pose=_sampler(flow_map, walkable), seed=seed
+        cfg.n_particles,
+        cfg.filter_alpha,
+        recovery_alpha_slow=cfg.recovery[0],
+        recovery_alpha_fast=cfg.recovery[1],
+        random_pose=_sampler(flow_map, walkable),
+        seed=seed,
     )
     pf.initialize(truth[0], cfg.init_std)
     local = LocalObservations(dt=1.0, max_gap=0.5)
@@ -145,9 +151,8 @@ def replay_localize(
             float(t), tracks.id[seen], world_to_robot(tracks.xy[seen], truth[k]), odometry[k]
         )
         if obs.size and pf.wants_update:
-            pf.update(
-                model.log_likelihood(pf.particles, _to_now(obs, starts, odom_at, odometry[k]))
-            )
+            now = _to_now(obs, starts, odom_at, odometry[k])
+            pf.update(model.log_likelihood(pf.particles, now), n_observations=len(now))
         estimates[k] = pf.estimate().pose
     return ReplayResult(pid, times, truth, odometry, estimates)
 

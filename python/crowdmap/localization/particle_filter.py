@@ -12,9 +12,10 @@ them with any measurement model's log-likelihoods. As in AMCL:
   `recovery_alpha_slow`) detect a lost or kidnapped robot, and a share
   max(0, 1 - w_fast / w_slow) of the resampled particles is then drawn at random poses.
 
-The measurement models here return likelihoods normalised so that a random pose scores
-about 1 per observation, so these averages compare across steps with different numbers
-of observations.
+A measurement of M observations has a likelihood that scales like (per-observation
+likelihood)^M, so the recovery averages use the per-observation geometric mean
+exp(log_likelihood / M) (pass ``n_observations``): they then compare across steps that saw
+different numbers of people, and a kidnapped robot shows up within a few updates.
 """
 
 from __future__ import annotations
@@ -64,8 +65,10 @@ class ParticleFilter:
     resample_threshold
         Resample when the effective sample size falls below this share of the particles.
     recovery_alpha_slow, recovery_alpha_fast
-        Rates of the long- and short-term likelihood averages (AMCL's defaults 0.001 and
-        0.1); 0 disables recovery.
+        Rates of the long- and short-term likelihood averages, per measurement update;
+        both 0 disable recovery. AMCL suggests 0.001 and 0.1 for its 5-10 Hz laser updates;
+        crowd observations complete about once a second, so the defaults, 0.01 and 0.2,
+        keep roughly the same time constants in seconds (about 100 s and 5 s).
     random_pose
         Sampler of random poses (uniform over the map's free space, say) for recovery and
         global initialisation; required when recovery is on.
@@ -80,8 +83,8 @@ class ParticleFilter:
         update_min_d: float = 0.25,
         update_min_a: float = 0.2,
         resample_threshold: float = 0.5,
-        recovery_alpha_slow: float = 0.001,
-        recovery_alpha_fast: float = 0.1,
+        recovery_alpha_slow: float = 0.01,
+        recovery_alpha_fast: float = 0.2,
         random_pose: PoseSampler | None = None,
         seed: int = 0,
     ) -> None:
@@ -150,9 +153,17 @@ class ParticleFilter:
         """Whether the robot moved enough since the last measurement update."""
         return self._moved_d >= self.update_min_d or self._moved_a >= self.update_min_a
 
-    def update(self, log_likelihood: NDArray[np.float64]) -> None:
+    def update(self, log_likelihood: NDArray[np.float64], n_observations: int = 1) -> None:
         """Weigh the particles by a measurement's log-likelihoods, shape (P,); resample
         (with random injection when the robot seems lost) if the weights degenerate.
+
+        Parameters
+        ----------
+        log_likelihood
+            Shape (P,): log p(measurement | particle).
+        n_observations
+            How many independent observations the measurement combines (for the recovery
+            averages, see the module docstring).
 
         Non-finite log-likelihoods count as the lowest finite one: an all-impossible
         measurement leaves the weights as they were instead of producing NaN.
@@ -169,8 +180,9 @@ class ParticleFilter:
         self._moved_d = self._moved_a = 0.0
         self.n_updates += 1
         w = _normalised(self.log_weights)
-        # Weighted mean likelihood of this measurement (AMCL's w_avg), in log space.
-        log_avg = _logsumexp(ll + np.log(np.maximum(w, 1e-300)))
+        # Weighted mean per-observation likelihood (AMCL's w_avg), in log space.
+        per_obs = ll / max(int(n_observations), 1)
+        log_avg = _logsumexp(per_obs + np.log(np.maximum(w, 1e-300)))
         avg = float(np.exp(np.clip(log_avg, -700.0, 700.0)))
         if self.recovery:
             self.w_slow = (
@@ -207,9 +219,11 @@ class ParticleFilter:
         particles = self.particles[index]
         if inject:
             assert self.random_pose is not None
+            # Unlike AMCL, the averages are not reset after injecting (Thrun et al.'s
+            # Augmented_MCL does not either): injection goes on while the robot stays lost.
+            # With AMCL's reset, a kidnapped robot in the tests got one small batch of
+            # random particles and stayed lost.
             particles = np.vstack((particles, self.random_pose(inject, self.rng)))
-            # Start the averages afresh, as AMCL does after injecting.
-            self.w_slow = self.w_fast = 0.0
         self.particles = particles
         self.log_weights = np.zeros(n)
         self.n_resamples += 1
