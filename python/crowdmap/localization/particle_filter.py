@@ -7,7 +7,8 @@ them with any measurement model's log-likelihoods. As in AMCL:
 - measurement updates run only after the robot has moved `update_min_d` metres or turned
   `update_min_a` radians since the last one (`ParticleFilter.wants_update`);
 - particles are resampled (low-variance / systematic resampling) when the effective sample
-  size drops below `resample_threshold` times the particle count;
+  size drops below `resample_threshold` times the particle count, at the start of the next
+  prediction, so that estimates in between use the weighted particles;
 - short- and long-term averages of the measurement likelihood (`recovery_alpha_fast`,
   `recovery_alpha_slow`) detect a lost or kidnapped robot, and a share
   max(0, 1 - w_fast / w_slow) of the resampled particles is then drawn at random poses.
@@ -66,12 +67,20 @@ class ParticleFilter:
         Resample when the effective sample size falls below this share of the particles.
     recovery_alpha_slow, recovery_alpha_fast
         Rates of the long- and short-term likelihood averages, per measurement update;
-        both 0 disable recovery. AMCL suggests 0.001 and 0.1 for its 5-10 Hz laser updates;
-        crowd observations complete about once a second, so the defaults, 0.01 and 0.2,
-        keep roughly the same time constants in seconds (about 100 s and 5 s).
+        both 0 (the default, as in nav2) disable recovery. AMCL suggests 0.001 and 0.1 for
+        its 5-10 Hz laser updates; crowd observations complete about once a second, so
+        0.01 and 0.2 keep roughly the same time constants in seconds (about 100 s and
+        5 s). Measured limits: on the ETH/UCY replays recovery fired on ordinary
+        likelihood dips and raised RMSE (``benchmarks/replay_study.py``); after a
+        kidnapping in the tests it finds the robot again within about 30 updates but keeps
+        injecting and does not stay locked.
     random_pose
         Sampler of random poses (uniform over the map's free space, say) for recovery and
         global initialisation; required when recovery is on.
+    max_injection
+        Largest share of particles replaced by random ones at one resampling. Without a
+        cap the random particles drag the likelihood average down, which asks for more of
+        them: in the kidnapping tests the filter then never settled again.
     seed
         Seed of every random draw.
     """
@@ -83,9 +92,10 @@ class ParticleFilter:
         update_min_d: float = 0.25,
         update_min_a: float = 0.2,
         resample_threshold: float = 0.5,
-        recovery_alpha_slow: float = 0.01,
-        recovery_alpha_fast: float = 0.2,
+        recovery_alpha_slow: float = 0.0,
+        recovery_alpha_fast: float = 0.0,
         random_pose: PoseSampler | None = None,
+        max_injection: float = 0.1,
         seed: int = 0,
     ) -> None:
         if int(n_particles) != n_particles or n_particles < 1:
@@ -113,11 +123,15 @@ class ParticleFilter:
         self.resample_threshold = float(resample_threshold)
         self.alpha_slow, self.alpha_fast = float(recovery_alpha_slow), float(recovery_alpha_fast)
         self.random_pose = random_pose
+        if not 0.0 <= max_injection <= 1.0:
+            raise InputError(f"max_injection: expected a share in [0, 1], got {max_injection!r}")
+        self.max_injection = float(max_injection)
         self.rng = np.random.default_rng(seed)
         self.particles = np.zeros((self.n_particles, 3))
         self.log_weights = np.zeros(self.n_particles)
         self.w_slow = self.w_fast = 0.0
         self._moved_d = self._moved_a = 0.0
+        self._resample_pending = False
         self.n_updates = self.n_resamples = self.n_injected = 0
 
     # ------------------------------------------------------------- initialise
@@ -131,6 +145,7 @@ class ParticleFilter:
         self.particles = p + self.rng.standard_normal((self.n_particles, 3)) * sd
         self.particles[:, 2] = wrap_angle(self.particles[:, 2])
         self.log_weights = np.zeros(self.n_particles)
+        self._resample_pending = False
 
     def initialize_global(self) -> None:
         """Particles spread over the map with `random_pose` (global localization)."""
@@ -138,11 +153,15 @@ class ParticleFilter:
             raise InputError("random_pose: global initialisation needs a pose sampler")
         self.particles = self.random_pose(self.n_particles, self.rng)
         self.log_weights = np.zeros(self.n_particles)
+        self._resample_pending = False
 
     # ------------------------------------------------------------------ steps
 
     def predict(self, odom_prev: ArrayLike, odom_now: ArrayLike) -> None:
-        """Move every particle by the odometry increment, with motion noise."""
+        """Resample if the last update asked for it, then move every particle by the
+        odometry increment, with motion noise."""
+        if self._resample_pending:
+            self._resample()
         self.particles = sample_motion(self.particles, odom_prev, odom_now, self.alpha, self.rng)
         rot1, trans, rot2 = decompose(odom_prev, odom_now)
         self._moved_d += float(trans)
@@ -193,8 +212,11 @@ class ParticleFilter:
             )
         self.log_weights = self.log_weights + ll
         self.log_weights -= self.log_weights.max()
-        if self.effective_sample_size < self.resample_threshold * self.n_particles:
-            self._resample()
+        # Resample at the next prediction, not now: the estimate until then comes from
+        # weighted particles, in which freshly injected random ones weigh nothing.
+        self._resample_pending = (
+            self.effective_sample_size < self.resample_threshold * self.n_particles
+        )
 
     @property
     def weights(self) -> NDArray[np.float64]:
@@ -211,8 +233,8 @@ class ParticleFilter:
         n = self.n_particles
         inject = 0
         if self.recovery and self.w_slow > 0:
-            share = max(0.0, 1.0 - self.w_fast / self.w_slow)
-            inject = int(self.rng.binomial(n, min(share, 1.0)))
+            share = min(max(0.0, 1.0 - self.w_fast / self.w_slow), self.max_injection)
+            inject = int(self.rng.binomial(n, share))
         keep = n - inject
         positions = (self.rng.uniform() + np.arange(keep)) / max(keep, 1)
         index = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n - 1)

@@ -1,0 +1,231 @@
+"""Localization: motion model, flow-matching weights, particle filter, replay on real data."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from crowdmap import CrowdMapper, FlowMap, Grid, InputError, observations_from_tracks
+from crowdmap.datasets import read_tracks
+from crowdmap.experiments.replay import replay_localize
+from crowdmap.geometry import angle_difference, world_to_robot, wrap_angle
+from crowdmap.localization.flow_model import FlowMatchingModel, expected_q_hat
+from crowdmap.localization.motion import compose, decompose, sample_motion
+from crowdmap.localization.particle_filter import ParticleFilter
+
+NAN = np.nan
+
+
+def one_cell_map(angles: list[float]) -> FlowMap:
+    """A 1 x 1 grid at the origin whose cell has the given directions."""
+    k = 4
+    angle = np.full((1, 1, k), NAN)
+    angle[0, 0, : len(angles)] = angles
+    present = ~np.isnan(angle)
+    weight = np.where(present, 1.0 / max(len(angles), 1), NAN)
+    return FlowMap(
+        Grid((0, 0), 1.0, (1, 1)),
+        angle,
+        np.where(present, 1.0, NAN),
+        weight,
+        present.astype(np.int64),
+        np.array([[len(angles)]]),
+    )
+
+
+# ---------------------------------------------------------------- flow model
+
+
+def test_expected_q_hat_by_hand_and_by_sampling():
+    got = expected_q_hat(np.array([[0.0, NAN, NAN], [0.0, np.pi, NAN], [NAN, NAN, NAN]]))
+    np.testing.assert_allclose(got[:2], [0.5, 0.75])
+    assert np.isnan(got[2])
+    directions = np.array([0.3, 1.0, -2.0])
+    theta = np.random.default_rng(0).uniform(-np.pi, np.pi, 200_000)
+    q_hat = 1 - angle_difference(theta[:, None], directions).min(axis=1) / np.pi
+    assert expected_q_hat(directions[None])[0] == pytest.approx(q_hat.mean(), abs=0.003)
+
+
+def test_flow_weights_on_a_hand_made_cell():
+    model = FlowMatchingModel(one_cell_map([0.0]), floor=0.2)
+    obs = np.array([[0.0, 0.0, 1.0, 0.0]])  # a movement straight ahead, from the robot's spot
+    poses = np.array([[0.5, 0.5, 0.0], [0.5, 0.5, np.pi / 2], [5.0, 5.0, 0.0]])
+    ll = model.log_likelihood(poses, obs)
+    # East in a one-direction east cell: q_hat 1, calibrated 1 / 0.5 = 2, p = 0.2 + 0.8 * 2.
+    assert ll[0] == pytest.approx(np.log(1.8))
+    # Rotated a quarter turn the movement points north: q_hat 0.5, s = 1, p = 1.
+    assert ll[1] == pytest.approx(0.0, abs=1e-12)
+    # Off the map: empty score 0, p = floor.
+    assert ll[2] == pytest.approx(np.log(0.2))
+    # The paper's literal score in a two-direction cell: q = q_hat / 1.5.
+    paper = FlowMatchingModel(one_cell_map([0.0, np.pi]), score="paper", floor=0.0)
+    assert paper.log_likelihood(poses[:1], obs)[0] == pytest.approx(np.log(1 / 1.5))
+    calibrated = FlowMatchingModel(one_cell_map([0.0, np.pi]), floor=0.0)
+    assert calibrated.log_likelihood(poses[:1], obs)[0] == pytest.approx(np.log(1 / 0.75))
+    assert model.log_likelihood(poses, np.empty((0, 4))).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_flow_model_arguments():
+    fm = one_cell_map([0.0])
+    for kwargs, name in [
+        ({"score": "lidar"}, "score"),
+        ({"floor": 1.0}, "floor"),
+        ({"gamma": -1.0}, "gamma"),
+        ({"empty": -0.1}, "empty"),
+    ]:
+        with pytest.raises(InputError, match=name):
+            FlowMatchingModel(fm, **kwargs)
+
+
+# ---------------------------------------------------------------- motion model
+
+
+def test_decompose_compose_round_trip():
+    rng = np.random.default_rng(1)
+    a = np.column_stack((rng.uniform(-5, 5, (50, 2)), rng.uniform(-np.pi, np.pi, 50)))
+    b = np.column_stack((rng.uniform(-5, 5, (50, 2)), rng.uniform(-np.pi, np.pi, 50)))
+    back = compose(a, *decompose(a, b))
+    np.testing.assert_allclose(back[:, :2], b[:, :2], atol=1e-12)
+    np.testing.assert_allclose(angle_difference(back[:, 2], b[:, 2]), 0.0, atol=1e-12)
+
+
+def test_motion_model_mean_and_spread_match_the_noise():
+    rng = np.random.default_rng(2)
+    start = np.zeros((40_000, 3))
+    moved = sample_motion(start, [0, 0, 0], [1.0, 0, 0], (0.0, 0.0, 0.04, 0.0), rng)
+    assert moved[:, 0].mean() == pytest.approx(1.0, abs=0.005)
+    assert moved[:, 0].std() == pytest.approx(0.2, rel=0.03)  # sqrt(alpha3) * 1 m
+    assert np.abs(moved[:, 1]).max() < 1e-12  # no rotation noise was configured
+    turned = sample_motion(start, [0, 0, 0], [0, 0, 1.0], (0.09, 0.0, 0.0, 0.0), rng)
+    assert turned[:, 2].std() == pytest.approx(0.3, rel=0.03)  # sqrt(alpha1) * 1 rad
+    with pytest.raises(InputError, match="alpha"):
+        sample_motion(start, [0, 0, 0], [1, 0, 0], (-0.1, 0, 0, 0), rng)
+
+
+# ---------------------------------------------------------------- particle filter
+
+FIELD = 20
+
+
+FIELD_ANGLE = wrap_angle(np.random.default_rng(42).uniform(-np.pi, np.pi, (FIELD, FIELD)))
+
+
+def field_map() -> FlowMap:
+    """A 20 x 20 m map with one random (fixed) direction per cell: no two places alike."""
+    grid = Grid((0, 0), 1.0, (FIELD, FIELD))
+    angle = np.full((FIELD, FIELD, 4), NAN)
+    angle[..., 0] = FIELD_ANGLE
+    present = ~np.isnan(angle)
+    ones = np.where(present, 1.0, NAN)
+    return FlowMap(grid, angle, ones, ones, present.astype(np.int64), np.full((FIELD, FIELD), 10))
+
+
+def crowd_around(pose: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """About 20 people near the robot walking along the field, in the robot frame."""
+    pts = pose[:2] + rng.uniform(-4, 4, (25, 2))
+    pts = pts[np.all((pts >= 0) & (pts < FIELD), axis=1)]
+    cell = np.floor(pts).astype(int)
+    theta = wrap_angle(FIELD_ANGLE[cell[:, 1], cell[:, 0]] + rng.normal(0, 0.2, len(pts)))
+    rel = world_to_robot(pts, pose)
+    return np.column_stack((rel, np.ones(len(pts)), wrap_angle(theta - pose[2])))
+
+
+def uniform_pose(n: int, rng: np.random.Generator) -> np.ndarray:
+    return np.column_stack(
+        (rng.uniform(0, FIELD, n), rng.uniform(0, FIELD, n), rng.uniform(-np.pi, np.pi, n))
+    )
+
+
+def drive(pf: ParticleFilter, steps: int, kidnap_at: int | None = None) -> list[float]:
+    model, rng = FlowMatchingModel(field_map()), np.random.default_rng(3)
+    pose, odom, errors = np.array([4.0, 4.0, 0.3]), np.array([4.0, 4.0, 0.3]), []
+    for k in range(steps):
+        step = np.array([0.2 * np.cos(pose[2]), 0.2 * np.sin(pose[2]), 0.0])
+        pf.predict(odom, odom + step)
+        odom = odom + step
+        pose = np.array([14.0, 12.0, -2.0]) if k == kidnap_at else pose + step
+        obs = crowd_around(pose, rng)
+        pf.update(FlowMatchingModel.log_likelihood(model, pf.particles, obs), len(obs))
+        errors.append(float(np.hypot(*(pf.estimate().pose[:2] - pose[:2]))))
+    return errors
+
+
+def recovering(seed: int) -> ParticleFilter:
+    return ParticleFilter(
+        1000,
+        alpha=(0.05,) * 4,
+        recovery_alpha_slow=0.01,
+        recovery_alpha_fast=0.2,
+        random_pose=uniform_pose,
+        seed=seed,
+    )
+
+
+def test_converges_from_a_wrong_initial_pose():
+    pf = ParticleFilter(1000, alpha=(0.05,) * 4, seed=1)
+    pf.initialize([6.0, 2.5, 0.5], std=(1.5, 1.5, 0.2))  # 2.5 m from the truth
+    errors = drive(pf, 20)
+    # Measured: 0.16 m after the first update, 0.11 m after eight.
+    assert max(errors[2:]) < 0.3
+
+
+def test_kidnapped_robot_is_found_again_only_with_recovery():
+    found = 0
+    for seed in (1, 2, 3, 4):
+        pf = recovering(seed)
+        pf.initialize([4.0, 4.0, 0.3], std=(0.3, 0.3, 0.1))
+        errors = drive(pf, 70, kidnap_at=35)
+        assert errors[34] < 0.3 and errors[35] > 5.0 and pf.n_injected > 0
+        found += min(errors[36:]) < 0.5
+        plain = ParticleFilter(1000, alpha=(0.05,) * 4, seed=seed)
+        plain.initialize([4.0, 4.0, 0.3], std=(0.3, 0.3, 0.1))
+        assert min(drive(plain, 70, kidnap_at=35)[36:]) > 2.0  # never finds it
+    # Measured: found again in all four runs, after 14 to 29 updates.
+    assert found >= 3
+
+
+def test_degenerate_likelihoods_never_give_nan():
+    pf = ParticleFilter(100, seed=0)
+    pf.initialize([0.0, 0.0, 0.0])
+    before = pf.particles.copy()
+    pf._moved_d = 1.0
+    pf.update(np.full(100, -np.inf))  # nothing possible: weights stay as they were
+    assert np.all(np.isfinite(pf.weights)) and np.array_equal(pf.particles, before)
+    pf.update(np.r_[np.zeros(99), np.nan])
+    assert np.all(np.isfinite(pf.estimate().pose))
+
+
+def test_filter_arguments_name_the_parameter():
+    for kwargs, name in [
+        ({"n_particles": 0}, "n_particles"),
+        ({"alpha": (-1, 0, 0, 0)}, "alpha"),
+        ({"update_min_d": -1}, "update_min_d"),
+        ({"resample_threshold": 2}, "resample_threshold"),
+        ({"recovery_alpha_slow": 0.5, "recovery_alpha_fast": 0.1}, "recovery_alpha"),
+    ]:
+        with pytest.raises(ValueError, match=name):
+            ParticleFilter(random_pose=uniform_pose, **kwargs)
+    with pytest.raises(InputError, match="random_pose"):
+        ParticleFilter(recovery_alpha_slow=0.01, recovery_alpha_fast=0.2)
+
+
+# ---------------------------------------------------------------- real crowds
+
+
+def test_replay_on_zara01_beats_odometry(eth_ucy_scene: Callable[[str], Path]):
+    tracks = read_tracks(eth_ucy_scene("zara01"))
+    split = float(tracks.t.min()) + 0.6 * tracks.duration
+    flow_map = CrowdMapper().fit(observations_from_tracks(tracks, until=split)).flow_map()
+    odometry, crowd = [], []
+    for seed in range(4):
+        result = replay_localize(tracks, flow_map, split, seed=seed)
+        odometry.append(result.errors("odometry")["rmse"])
+        crowd.append(result.errors("crowd")["rmse"])
+        assert np.all(np.isfinite(result.crowd))
+    print(
+        f"zara01 track {result.track_id}: odometry {np.mean(odometry):.2f} m, "
+        f"crowd {np.mean(crowd):.2f} m"
+    )
+    assert np.mean(crowd) < np.mean(odometry)
