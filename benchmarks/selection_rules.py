@@ -37,23 +37,29 @@ def main(root: Path) -> None:
         test = observations_from_tracks(tracks, start=split)
         default = CrowdMapper()
         fast_train = train[train[:, 2] / default.dt >= default.min_speed]
-        fast_test = test[test[:, 2] / default.dt >= default.min_speed]
+
+        def score(flow_map, test=test, m=default):
+            return held_out_score(flow_map, test, min_speed=m.min_speed, dt=m.dt)
+
         rows = []
         for selection in SELECTIONS:
             for directions in ("continuous", "8"):
                 mapper = CrowdMapper(selection=selection, directions=directions)
                 flow_map = mapper.fit(train).flow_map()
-                rows.append((f"{selection}/{directions}", held_out_score(flow_map, fast_test)))
+                rows.append((f"{selection}/{directions}", score(flow_map)))
         reference = CrowdMapper().fit(train).flow_map()
-        rows.append(("uninformed (8 dirs)", held_out_score(uninformed_map(reference), fast_test)))
+        rows.append(("uninformed (8 dirs)", score(uninformed_map(reference))))
         histogram = histogram_map(fast_train, reference)
-        rows.append(("histogram (1 dir)", held_out_score(histogram, fast_test)))
+        rows.append(("histogram (1 dir)", score(histogram)))
         for name, s in rows:
             print(
                 f"{scene:8s} {name:24s} {s.q:6.3f} {s.q_hat:6.3f} {s.coverage:6.3f} "
                 f"{s.mean_directions:5.2f}"
             )
-        print(f"{scene:8s} ({len(fast_train)} training, {len(fast_test)} held-out observations)")
+        print(
+            f"{scene:8s} ({len(fast_train)} training, {rows[0][1].n_observations} held-out "
+            "observations)"
+        )
 
 
 if __name__ == "__main__":

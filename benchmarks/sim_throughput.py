@@ -49,14 +49,14 @@ def engine_only(name: str, duration: float, seed: int) -> float:
     )
     engine.set_targets(crowd.current_targets())
     steps = round(duration / config.dt)
-    start = time.perf_counter()
+    began = time.perf_counter()
     for _ in range(steps):
         positions, velocities, _ = engine.states()
         targets, respawned, spots = crowd.targets(positions, velocities, config.dt)
         engine.teleport(respawned, spots)
         engine.set_targets(targets)
         engine.step()
-    return duration / (time.perf_counter() - start)
+    return duration / (time.perf_counter() - began)
 
 
 def full_episode(name: str, duration: float, seed: int) -> float:

@@ -62,6 +62,9 @@ def test_nobody_starts_inside_geometry_or_on_top_of_someone():
         d = np.linalg.norm(truth.xy[:, None] - truth.xy[None], axis=2)
         np.fill_diagonal(d, np.inf)
         assert d.min() > 2 * radius - 1e-6, name
+        # Nor on the robot (radius 0.2 m) at its start.
+        to_robot = np.linalg.norm(truth.xy - truth.robot_pose[:2], axis=1)
+        assert to_robot.min() > radius + 0.2, name
 
 
 def test_fountain_keeps_its_density_and_nobody_jams():

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from crowdmap import CrowdMapper, observations_from_tracks
+from crowdmap import CrowdMapper, FlowMap, observations_from_tracks
 from crowdmap.baseline_maps import histogram_map, uninformed_map
 from crowdmap.datasets import read_tracks
 from crowdmap.metrics import HeldOutScore, held_out_score
@@ -46,14 +46,17 @@ def scores(path: Path) -> dict[str, HeldOutScore]:
     mapper = CrowdMapper()
     flow_map = mapper.fit(train, source=str(path)).flow_map()
     # Score on what the mapper itself would use: observations at least min_speed fast.
-    moving_test = test[test[:, 2] / mapper.dt >= mapper.min_speed]
     moving_train = train[train[:, 2] / mapper.dt >= mapper.min_speed]
     paper_map = CrowdMapper(selection="paper").fit(train).flow_map()
+
+    def score(m: FlowMap) -> HeldOutScore:
+        return held_out_score(m, test, min_speed=mapper.min_speed, dt=mapper.dt)
+
     return {
-        "map": held_out_score(flow_map, moving_test),
-        "uninformed": held_out_score(uninformed_map(flow_map), moving_test),
-        "histogram": held_out_score(histogram_map(moving_train, flow_map), moving_test),
-        "paper": held_out_score(paper_map, moving_test),
+        "map": score(flow_map),
+        "uninformed": score(uninformed_map(flow_map)),
+        "histogram": score(histogram_map(moving_train, flow_map)),
+        "paper": score(paper_map),
     }
 
 

@@ -122,7 +122,7 @@ def test_held_out_score_fields():
     assert score.n_observations == 7
     assert score.mean_directions == pytest.approx((1 + 2 + 3) / 3)
     d = score.as_dict()
-    assert set(d) == {"q_hat", "q", "coverage", "n_observations", "mean_directions"}
+    assert set(d) == {"q_hat", "q", "coverage", "n_observations", "mean_directions", "n_slow"}
     assert d["n_observations"] == 7 and d["q"] == score.q
 
 
@@ -292,3 +292,14 @@ def test_histogram_map_picks_the_most_frequent_sector():
 def test_histogram_map_rejects_bad_observations():
     with pytest.raises(InputError, match=r"^observations:"):
         histogram_map(np.zeros((3, 3)), REF)
+
+
+def test_held_out_score_leaves_out_slow_observations():
+    fm = map_from_cells({(0, 0): [0.0]})
+    obs = np.array([[0.5, 0.5, 1.0, 0.0], [0.5, 0.5, 0.1, PI], [0.5, 0.5, 0.04, PI]])
+    all_ = held_out_score(fm, obs)
+    fast = held_out_score(fm, obs, min_speed=0.2, dt=1.0)
+    assert all_.n_observations == 3 and all_.n_slow == 0
+    assert fast.n_observations == 1 and fast.n_slow == 2 and fast.q_hat == 1.0
+    # With dt = 0.25 s, 0.1 m is 0.4 m/s: only the slowest is left out.
+    assert held_out_score(fm, obs, min_speed=0.2, dt=0.25).n_slow == 1

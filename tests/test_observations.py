@@ -289,3 +289,26 @@ def test_robot_to_world_observations_inverts_the_local_view():
     np.testing.assert_array_equal(per_row, back)
     with pytest.raises(InputError, match="poses"):
         robot_to_world_observations(robot, np.zeros((2, 3)))
+
+
+def test_wrap_angle_never_returns_minus_pi():
+    from crowdmap.geometry import wrap_angle
+
+    edge = np.array([np.nextafter(np.pi, 4.0), -np.pi, np.pi, 3 * np.pi, -3 * np.pi])
+    out = wrap_angle(edge)
+    assert np.all((out > -np.pi) & (out <= np.pi))
+
+
+def test_local_observations_refuse_time_going_back_until_reset():
+    from crowdmap.observations import LocalObservations
+
+    local = LocalObservations()
+    local.add(0.0, [1], [[1.0, 0.0]], [0.0, 0.0, 0.0])
+    local.add(1.0, [1], [[2.0, 0.0]], [0.0, 0.0, 0.0])
+    with pytest.raises(InputError, match="back in time"):
+        local.add(0.5, [1], [[2.0, 0.0]], [0.0, 0.0, 0.0])
+    local.reset()
+    _, obs = local.add(0.0, [1], [[9.0, 0.0]], [0.0, 0.0, 0.0])
+    assert obs.shape == (0, 4)  # a new episode starts no window from the old one
+    with pytest.raises(InputError, match="odometry"):
+        local.add(1.0, [1], [[1.0, 0.0]], [0.0, 0.0])

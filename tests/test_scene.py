@@ -131,3 +131,11 @@ def test_route_point_outside_bounds():
     text = textwrap.dedent(MINIMAL).replace("[18, 8], [2, 8]", "[18, 8], [2, 12]")
     with pytest.raises(InputError, match=r"loop\[3\]: point \[2.0, 12.0\] is outside the bounds"):
         parse_scene(text, "bad.yaml")
+
+
+def test_patrol_legs_must_avoid_obstacles():
+    def change(r):
+        r["robot"]["patrol"] = [[3, 5], [17, 5]]  # straight through the box
+
+    with pytest.raises(InputError, match=r"robot.patrol\[0\]: the leg .* passes through 'box'"):
+        parse_scene(edit(change), "bad.yaml")

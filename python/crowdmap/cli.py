@@ -152,6 +152,10 @@ def map_command(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
 ) -> None:
     """Build a crowd-flow map from recordings (or, with no DATA, from a synthetic corridor)."""
+    if plot is not None:
+        from crowdmap.plotting import check_figure_path
+
+        check_figure_path(plot)
     mapper = CrowdMapper(
         resolution=resolution,
         max_clusters=max_clusters,
@@ -246,16 +250,15 @@ def evaluate_map_command(
             for t in _load_tracks(data, fmt.value, frame_rate)
         ]
     )
-    slow = obs[:, 2] / dt < speed_floor
-    score = held_out_score(flow_map, obs[~slow], gamma)
-    result = {**score.as_dict(), "n_slow": int(slow.sum()), "min_speed": speed_floor}
+    score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt)
+    result = {**score.as_dict(), "min_speed": speed_floor}
     if as_json:
         typer.echo(json.dumps(result))
         return
     typer.echo(
         f"q_hat {score.q_hat:.3f}   q {score.q:.3f}   coverage {score.coverage:.3f}   "
         f"directions/cell {score.mean_directions:.2f}\n"
-        f"{score.n_observations} observations scored, {int(slow.sum())} slower than "
+        f"{score.n_observations} observations scored, {score.n_slow} slower than "
         f"{speed_floor:g} m/s skipped"
     )
 

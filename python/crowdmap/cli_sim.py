@@ -62,8 +62,10 @@ def show_scene_command(
     ),
 ) -> None:
     """Draw a scene: geometry, routes, sources and sinks, robot starts and goals."""
+    from crowdmap.plotting import check_figure_path
     from crowdmap.sim.render import plot_scene
 
+    check_figure_path(out)
     scene = _scene(name, scene_file)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_scene(scene).savefig(out, dpi=120)
@@ -92,6 +94,10 @@ def simulate_command(
     from crowdmap.sim.patrol import Patrol
     from crowdmap.sim.run import RunFile, RunRecorder
 
+    if video is not None:
+        from crowdmap.sim.render import check_animation_path
+
+        check_animation_path(video)
     scene = _scene(name, scene_file)
     episode = CrowdEpisode(scene)
     route = scene.robot.patrol or [s[:2] for s in scene.robot.starts]

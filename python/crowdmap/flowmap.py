@@ -2,7 +2,8 @@
 
 Each cell holds up to K modes, sorted by decreasing weight. A mode is a direction (rad,
 (-pi, pi]), a mean speed (m/s), a weight (its share of the cell's clustered observations;
-a cell's weights sum to 1) and a count (observations clustered into it). Absent modes are
+a cell's weights sum to 1) and a count (observations clustered into it, out of the cell's
+bounded sample: at most the mapper's ``max_samples_per_cell``). Absent modes are
 NaN (angle, speed, weight) and 0 (count). `cell_count` is every observation that started in
 the cell, including those too slow to cluster and cells too sparse to get modes.
 
@@ -18,7 +19,7 @@ array               shape, dtype         meaning
 ``mode_angle``      (rows, cols, K)      direction, rad, NaN where absent
 ``mode_speed``      (rows, cols, K)      mean speed, m/s, NaN where absent
 ``mode_weight``     (rows, cols, K)      weight, NaN where absent
-``mode_count``      (rows, cols, K)      observations in the mode (int64), 0 where absent
+``mode_count``      (rows, cols, K)      sampled observations in the mode (int64), 0 if absent
 ``cell_count``      (rows, cols), int64  observations in the cell
 ``meta``            (), str              JSON: parameters used, data sources
 ==================  ===================  ==============================================

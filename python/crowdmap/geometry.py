@@ -23,7 +23,9 @@ def wrap_angle(theta: ArrayLike) -> NDArray[np.float64]:
     ndarray
         Same shape, in (-pi, pi]; exactly pi for inputs congruent to pi.
     """
-    return np.pi - np.mod(np.pi - np.asarray(theta, dtype=np.float64), 2 * np.pi)
+    wrapped = np.pi - np.mod(np.pi - np.asarray(theta, dtype=np.float64), 2 * np.pi)
+    # Round-off can land exactly on -pi (e.g. for the float just above pi): fold it over.
+    return np.where(wrapped <= -np.pi, wrapped + 2 * np.pi, wrapped)
 
 
 def angle_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:

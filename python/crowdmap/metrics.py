@@ -96,6 +96,8 @@ class HeldOutScore:
         Observations scored.
     mean_directions
         Mean number of directions over the map's cells that have any.
+    n_slow
+        Observations left out for being slower than ``min_speed``.
     """
 
     q_hat: float
@@ -103,21 +105,40 @@ class HeldOutScore:
     coverage: float
     n_observations: int
     mean_directions: float
+    n_slow: int = 0
 
     def as_dict(self) -> dict[str, float | int]:
         """The scores as a plain dict (for JSON)."""
         return asdict(self)
 
 
-def held_out_score(flow_map: FlowMap, observations: ArrayLike, gamma: float = 0.5) -> HeldOutScore:
+def held_out_score(
+    flow_map: FlowMap,
+    observations: ArrayLike,
+    gamma: float = 0.5,
+    min_speed: float = 0.0,
+    dt: float = 1.0,
+) -> HeldOutScore:
     """Mean q_hat, q and coverage of `observations` against `flow_map` (see `flow_match`).
+
+    Parameters
+    ----------
+    flow_map, observations, gamma
+        As in `flow_match`.
+    min_speed, dt
+        Leave out (and count) observations slower than `min_speed` m/s, speed = l / dt;
+        pass the mapper's own values to score what it maps (standing people have no
+        direction).
 
     Raises
     ------
     InputError
         If there are no observations to score.
     """
-    q_hat, q, n = flow_match(flow_map, observations, gamma)
+    obs = as_array(observations, "observations", ncols=4)
+    slow = obs[:, 2] / dt < min_speed
+    obs = obs[~slow]
+    q_hat, q, n = flow_match(flow_map, obs, gamma)
     if q.size == 0:
         raise InputError("observations: nothing to score (no held-out observations)")
     dirs = flow_map.n_modes
@@ -127,6 +148,7 @@ def held_out_score(flow_map: FlowMap, observations: ArrayLike, gamma: float = 0.
         coverage=float(np.mean(n > 0)),
         n_observations=int(q.size),
         mean_directions=float(dirs[dirs > 0].mean()) if np.any(dirs > 0) else 0.0,
+        n_slow=int(slow.sum()),
     )
 
 

@@ -186,8 +186,13 @@ class LocalObservations:
     def __init__(self, dt: float = 1.0, max_gap: float = 0.5) -> None:
         self.dt = positive(dt, "dt")
         self.max_gap = positive(max_gap, "max_gap")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every open window (for a new episode or recording)."""
         # id -> (window start time, start xy robot frame, start odom pose, last t, last xy odom)
         self._open: dict[int, tuple[float, NDArray, NDArray, float, NDArray]] = {}
+        self._time = -np.inf
 
     def add(
         self, time: float, ids: ArrayLike, xy_robot: ArrayLike, odometry: ArrayLike
@@ -197,7 +202,7 @@ class LocalObservations:
         Parameters
         ----------
         time
-            Scan time, s (non-decreasing across calls).
+            Scan time, s (non-decreasing across calls until `reset`).
         ids
             Track ids, shape (M,).
         xy_robot
@@ -217,6 +222,14 @@ class LocalObservations:
         if xy.shape[0] != ids.size:
             raise InputError(f"ids, xy_robot: expected equal lengths, got {ids.size}, {len(xy)}")
         pose = as_array(odometry, "odometry")
+        if pose.shape != (3,):
+            raise InputError(f"odometry: expected (x, y, theta), got shape {pose.shape}")
+        if time < self._time:
+            raise InputError(
+                f"time: scans must not go back in time ({time} after {self._time}); "
+                "call reset() for a new episode"
+            )
+        self._time = float(time)
         xy_odom = robot_to_world(xy, pose)
         starts, rows = [], []
         for k, pid in enumerate(ids.tolist()):

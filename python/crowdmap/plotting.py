@@ -23,6 +23,23 @@ from crowdmap.grid import Grid
 _ARROW_FRACTION = 0.9
 
 
+def check_figure_path(path: str | PathLike[str]) -> Path:
+    """`path` if matplotlib can write an image of its type, else a one-line InputError.
+
+    Call it before long work, so a typo in an output name fails at once.
+    """
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    p = Path(path)
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if p.suffix.lower().lstrip(".") not in kinds:
+        raise InputError(
+            f"{p}: cannot write a figure of type {p.suffix or '(none)'!r}; "
+            f"use one of {', '.join('.' + k for k in sorted(kinds))}"
+        )
+    return p
+
+
 def read_homography(path: str | PathLike[str]) -> NDArray[np.float64]:
     """Read a 3x3 image-to-world homography (the datasets' ``H.txt``).
 

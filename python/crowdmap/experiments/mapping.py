@@ -127,6 +127,8 @@ def run_mapping(
     """
     cfg = config or MappingConfig()
     positive(cfg.mapping_duration, "mapping_duration")
+    if cfg.testing_windows < 1:
+        raise InputError(f"testing_windows: expected >= 1, got {cfg.testing_windows}")
     positive(cfg.eval_every, "eval_every")
     episode = CrowdEpisode(scene, cfg.episode)
     obs, truth = episode.reset(seed=seed)
@@ -175,6 +177,11 @@ def run_mapping(
             progress(obs.time)
     if pending:
         robot_mapper.partial_fit(np.concatenate(pending))
+    if not mapping:
+        raise InputError(
+            "the mapping stage produced no evaluation (too short, or the robot saw nobody); "
+            f"use a mapping duration of at least {cfg.eval_every:g} s"
+        )
     robot_map, truth_map = robot_mapper.flow_map(), truth_mapper.flow_map()
 
     episode.park_robot()
@@ -190,11 +197,6 @@ def run_mapping(
                 progress(obs.time)
         testing.append(map_quality(robot_map, window_mapper.flow_map()))
         del w  # windows are consecutive; only their count matters
-    if not mapping or not testing:
-        raise InputError(
-            "the mapping stage produced no evaluation (too short, or the robot saw nobody); "
-            "use a longer mapping_duration and at least one testing window"
-        )
     return MappingResult(
         times=np.asarray(times),
         mapping=mapping,

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from crowdmap.errors import InputError
 from crowdmap.sim.scene import FlowRoute, LoopRoute, Region, Scene
@@ -97,8 +97,13 @@ class Crowd:
 
     # ------------------------------------------------------------------ start
 
-    def initial_positions(self) -> NDArray[np.float64]:
+    def initial_positions(self, keep_clear: ArrayLike | None = None) -> NDArray[np.float64]:
         """Place everyone on their route, spread along it, without overlaps.
+
+        Parameters
+        ----------
+        keep_clear
+            Optional (x, y) of the robot's start: nobody is placed within 0.5 m of it.
 
         Returns
         -------
@@ -106,6 +111,8 @@ class Crowd:
             World positions, metres. Also sets each person's first target.
         """
         placed = np.empty((len(self), 2))
+        # The robot (radius <= 0.25 m) counts as one more person already placed.
+        robot = np.empty((0, 2)) if keep_clear is None else np.asarray(keep_clear)[None, :2]
         for i in range(len(self)):
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):
@@ -114,7 +121,7 @@ class Crowd:
                 )
             else:
                 self._path[i] = self._journey(i, g.route)
-            placed[i] = self._place_on_path(i, placed[:i])
+            placed[i] = self._place_on_path(i, np.vstack((robot, placed[:i])))
         return placed
 
     def _place_on_path(self, i: int, others: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -165,7 +165,7 @@ class CrowdEpisode:
                 raise InputError(f"start: expected (x, y, theta), got shape {pose.shape}")
         crowd_rng, tracker_rng, odo_rng, engine_seed = _streams(seed)
         self._crowd = Crowd(self.scene, crowd_rng)
-        positions = self._crowd.initial_positions()
+        positions = self._crowd.initial_positions(keep_clear=pose[:2])
         w = self._crowd.walkers
         self._engine = Engine(
             self.scene,

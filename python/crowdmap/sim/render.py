@@ -126,6 +126,18 @@ def plot_scene(scene: Scene, title: str | None = None, routes: bool = True) -> F
     return fig
 
 
+def check_animation_path(path: Path) -> Path:
+    """`path` if it names a .gif or .mp4 (with ffmpeg on the PATH), else an InputError."""
+    import shutil
+
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise InputError(f"{path}: expected a .gif or .mp4 animation file")
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise InputError(f"{path}: .mp4 needs ffmpeg on the PATH; write a .gif instead")
+    return path
+
+
 def animate_run(
     run: RunFile, path: Path, every: float = 0.5, fps: int = 10, show_map: bool = True
 ) -> Path:
@@ -148,8 +160,7 @@ def animate_run(
     """
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 
-    if path.suffix.lower() not in (".gif", ".mp4"):
-        raise InputError(f"{path}: expected a .gif or .mp4 animation file")
+    check_animation_path(path)
     scene = run.scene
     fig = plot_scene(scene, title=f"{scene.name} (seed {run.seed})", routes=False)
     ax = fig.axes[0]

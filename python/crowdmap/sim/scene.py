@@ -281,7 +281,11 @@ def load_scene(name_or_path: str | PathLike[str]) -> Scene:
             f"{text_name}: no such scene; built-in scenes are {', '.join(builtin_scenes())}, "
             "or give a scene file path"
         )
-    return parse_scene(path.read_text(encoding="utf-8"), str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (UnicodeDecodeError, OSError) as exc:
+        raise InputError(f"{path}: cannot read a YAML scene file ({exc})") from None
+    return parse_scene(text, str(path))
 
 
 def parse_scene(text: str, source: str) -> Scene:
@@ -398,6 +402,15 @@ def check_geometry(scene: Scene) -> str | None:
         hit = blocked(p, rb.radius)
         if outside(p) or hit:
             return f"robot.patrol[{j}]: {list(p)} is outside the bounds or inside {hit!r}"
+    closed_patrol = list(rb.patrol) + list(rb.patrol[:1])
+    for j, (a, b) in enumerate(pairwise(closed_patrol)):
+        leg, where = LineString([a, b]), f"robot.patrol[{j}]: the leg {list(a)} -> {list(b)}"
+        for o in scene.obstacles:
+            if leg.distance(o.shape) < rb.radius:
+                return f"{where} passes through {o.name!r}"
+        for k, wall in enumerate(scene.walls):
+            if leg.distance(LineString(wall)) < rb.radius:
+                return f"{where} crosses walls[{k}]"
     taken = sum(scene.group_size(g) * math.pi * g.radius**2 for g in scene.pedestrians)
     if taken > MAX_OCCUPANCY * scene.free_area:
         return (

@@ -70,4 +70,7 @@ robot:
     - {start: [5, 5, 0], goal: [95, 45]}
     - {start: [40, 45, 0], goal: [60, 5]}
     - {start: [50, 3, 1.5708], goal: [50, 47]}
-  patrol: [[5, 5], [40, 5], [40, 40], [50, 37], [50, 13], [60, 10], [95, 5], [95, 45], [60, 45], [55, 40], [50, 37], [50, 13], [45, 10], [5, 10]]
+  # Hall A's aisles, then through the north door, down the corridor and back through the
+  # south door (222 m, about 6 minutes at 0.6 m/s).
+  patrol: [[5, 5], [38, 5], [38, 17], [5, 17], [5, 30], [38, 30], [38, 40], [47, 40],
+           [50, 36], [50, 14], [47, 10], [38, 10], [38, 5]]
