@@ -9,7 +9,7 @@ What it measures, in one run on the same synthetic velocity vectors:
 1. scikit-learn: a Python loop over cells; in each cell ``KMeans(n_clusters=K,
    init="k-means++", n_init=N_INIT, max_iter=100, random_state=seed)`` for K = 1, 2, ...,
    stopping as soon as the elbow rule of `crowdmap.mapper.select_k` is decided (so it fits
-   only the K it needs). One timed pass, after one untimed warm-up fit.
+   only the K it needs); K = 1 is computed in closed form on both sides. One timed pass, after one untimed warm-up fit.
 2. crowdmap: one `crowdmap._core.kmeans_cells` call over all cells, which applies the same
    elbow rule inside the Rust core and likewise stops each cell at its elbow. Median of
    ``--repeat`` timed runs after one warm-up.
@@ -139,10 +139,14 @@ def _elbow_sklearn(
     for k in range(1, max_k + 1):
         if k > n:  # K unavailable: keep K - 1
             return k - 1, wss
-        km = KMeans(
-            n_clusters=k, init="k-means++", n_init=n_init, max_iter=max_iter, random_state=seed
-        ).fit(points)
-        wss[k - 1] = float(km.inertia_)
+        if k == 1:  # closed form, as in crowdmap's core: no KMeans call for one cluster
+            wss[0] = float(np.sum((points - points.mean(axis=0)) ** 2))
+        else:
+            km = KMeans(
+                n_clusters=k, init="k-means++", n_init=n_init, max_iter=max_iter,
+                random_state=seed,
+            ).fit(points)
+            wss[k - 1] = float(km.inertia_)
         score = wss[k - 1] / n if selection == "mean" else wss[k - 1]
         if k > 1 and score > (1 - min_wss_drop) * previous:  # no marked drop: keep K - 1
             return k - 1, wss
@@ -322,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     sk_total = float(sk_wss_rows[np.arange(m), sk_k - 1].sum())
     cm_total = float(cm_wss[np.arange(m), cm_k[:m] - 1].sum())
     rel = abs(sk_total - cm_total) / cm_total
-    fits = int(np.count_nonzero(~np.isnan(sk_wss_rows)))
+    fits = int(np.count_nonzero(~np.isnan(sk_wss_rows[:, 1:])))  # K = 1 needs no fit
 
     # report --------------------------------------------------------------------------
     rayon = os.environ.get("RAYON_NUM_THREADS")
