@@ -9,7 +9,8 @@ What it measures, in one run on the same synthetic velocity vectors:
 1. scikit-learn: a Python loop over cells; in each cell ``KMeans(n_clusters=K,
    init="k-means++", n_init=N_INIT, max_iter=100, random_state=seed)`` for K = 1, 2, ...,
    stopping as soon as the elbow rule of `crowdmap.mapper.select_k` is decided (so it fits
-   only the K it needs); K = 1 is computed in closed form on both sides. One timed pass, after one untimed warm-up fit.
+   only the K it needs); K = 1 is computed in closed form on both sides. One timed pass,
+   after one untimed warm-up fit.
 2. crowdmap: one `crowdmap._core.kmeans_cells` call over all cells, which applies the same
    elbow rule inside the Rust core and likewise stops each cell at its elbow. Median of
    ``--repeat`` timed runs after one warm-up.

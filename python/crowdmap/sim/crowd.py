@@ -223,7 +223,8 @@ class Crowd:
             spots.append(spot)
             p[i] = spot
         self.n_replaced += len(stuck)
-        arrived = np.setdiff1d(arrived, stuck)
+        if stuck.size:
+            arrived = np.setdiff1d(arrived, stuck)
         for i in arrived:
             self._origin[i] = self._target[i]
             g = self.scene.pedestrians[self.walkers.group[i]]

@@ -222,6 +222,14 @@ class CrowdEpisode:
         return self._sense(engine.step())
 
     @property
+    def engine(self) -> Engine:
+        """The physics engine (for benchmarks and diagnostics; stepping it directly
+        bypasses the sensors)."""
+        if self._engine is None:
+            raise InputError("engine: call reset(seed=...) first")
+        return self._engine
+
+    @property
     def crowd(self) -> Crowd:
         """The crowd's route state (read it for statistics such as ``n_replaced``)."""
         if self._engine is None:
