@@ -144,7 +144,10 @@ def _elbow_sklearn(
             wss[0] = float(np.sum((points - points.mean(axis=0)) ** 2))
         else:
             km = KMeans(
-                n_clusters=k, init="k-means++", n_init=n_init, max_iter=max_iter,
+                n_clusters=k,
+                init="k-means++",
+                n_init=n_init,
+                max_iter=max_iter,
                 random_state=seed,
             ).fit(points)
             wss[k - 1] = float(km.inertia_)

@@ -82,8 +82,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="alternating runs per side")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    print(f"{args.duration:g} simulated s per run, engine and episode alternating "
-          f"{args.repeat} times (median), dt = 0.1 s, one core")
+    print(
+        f"{args.duration:g} simulated s per run, engine and episode alternating "
+        f"{args.repeat} times (median), dt = 0.1 s, one core"
+    )
     print(
         f"{'scene':12s} {'people':>6s} {'engine (x rt)':>14s} {'episode (x rt)':>15s} "
         f"{'overhead':>9s}"
@@ -91,8 +93,13 @@ def main() -> None:
     for name in builtin_scenes():
         people = load_scene(name).n_pedestrians
         # Alternate the two so that a slow spell of a noisy machine hits both alike.
-        rates = [(engine_only(name, args.duration, args.seed),
-                  full_episode(name, args.duration, args.seed)) for _ in range(args.repeat)]
+        rates = [
+            (
+                engine_only(name, args.duration, args.seed),
+                full_episode(name, args.duration, args.seed),
+            )
+            for _ in range(args.repeat)
+        ]
         engine = float(np.median([r[0] for r in rates]))
         episode = float(np.median([r[1] for r in rates]))
         overhead = engine / episode - 1.0

@@ -229,3 +229,60 @@ def test_replay_on_zara01_beats_odometry(eth_ucy_scene: Callable[[str], Path]):
         f"crowd {np.mean(crowd):.2f} m"
     )
     assert np.mean(crowd) < np.mean(odometry)
+
+
+# ---------------------------------------------------------------- lidar and the experiment
+
+
+ROOM = """
+name: room
+bounds: [0, 0, 12, 8]
+walls:
+  - [[0, 0], [12, 0], [12, 8], [0, 8], [0, 0]]
+obstacles:
+  - {name: pillar, circle: {center: [8, 5], radius: 0.5}}
+  - {name: box, polygon: [[2, 5], [3, 5], [3, 6.5], [2, 6.5], [2, 5]]}
+pedestrians:
+  - name: far
+    count: 1
+    route: {loop: [[10.5, 1], [11, 1]], width: 0}
+robot:
+  starts: [[5, 3, 0.4]]
+"""
+
+
+def test_lidar_model_prefers_the_true_pose_on_an_empty_scene():
+    from crowdmap.localization.lidar_model import LikelihoodFieldModel
+    from crowdmap.sim.episode import CrowdEpisode
+    from crowdmap.sim.occupancy import occupancy_grid
+    from crowdmap.sim.scene import parse_scene
+
+    scene = parse_scene(ROOM, "room.yaml")
+    episode = CrowdEpisode(scene)
+    obs, truth = episode.reset(seed=0)
+    grid, occupied = occupancy_grid(scene)
+    model = LikelihoodFieldModel(grid, occupied, episode.lidar_angles)
+    assert model.n_beams == 60
+    pose = truth.robot_pose
+    shifts = np.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.1], [1, 1, 0.5]])
+    ll = model.log_likelihood(pose + shifts, obs.lidar)
+    # Measured: -134.6 at the truth, -135.4 turned by 0.1 rad, -138.3 moved by 0.3 m.
+    assert int(np.argmax(ll)) == 0 and ll[0] > ll[1] + 2.0
+
+
+def test_short_localization_run_gives_finite_errors_and_crowd_beats_odometry():
+    from crowdmap.experiments.localization import (
+        METHODS,
+        LocalizationConfig,
+        run_localization,
+        summarize,
+    )
+    from crowdmap.sim.scene import load_scene
+
+    config = LocalizationConfig(duration=120.0, mapping_duration=120.0)
+    summary = summarize([run_localization(load_scene("fountain"), 0, config)])
+    for method in METHODS:
+        assert all(np.isfinite(v) for v in summary[method].values()), method
+    print({m: round(summary[m]["mse"], 3) for m in METHODS})
+    # Measured (seed 0): odometry 3.07 m², CrowdLocalizer 1.71 m², AMCL lost (> 100 m²).
+    assert summary["crowd"]["mse"] < 0.8 * summary["odometry"]["mse"]

@@ -184,6 +184,65 @@ def mapping_command(
     )
 
 
+@experiment_app.command("localization")
+def localization_command(
+    name: SceneArg = None,
+    scene_file: SceneFileOpt = None,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Seeds (runs) to average.")] = 3,
+    duration: Annotated[
+        float, typer.Option("--duration", min=1.0, help="Localization run, simulated s.")
+    ] = 300.0,
+    mapping_duration: Annotated[
+        float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")
+    ] = 300.0,
+    seed: SeedOpt = 0,
+    out: Annotated[Path, typer.Option("--out", help="Folder for figures and result.")] = Path(
+        "localization"
+    ),
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """The localization experiment (the paper's Table 1): odometry, AMCL, crowd, fused."""
+    from crowdmap.experiments.localization import (
+        METHODS,
+        PAPER_MSE,
+        LocalizationConfig,
+        run_localization,
+        save_figures,
+        summarize,
+    )
+
+    scene = _scene(name, scene_file)
+    config = LocalizationConfig(duration=duration, mapping_duration=mapping_duration)
+    runs = []
+    with _bar(seeds * duration, f"localizing in {scene.name}") as bar:
+        for s in range(seed, seed + seeds):
+            runs.append(run_localization(scene, s, config, progress=lambda t: bar.update(1)))
+    summary = summarize(runs)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = save_figures(runs, out, f"{scene.name}, {seeds} seeds")
+    result = {
+        "scene": scene.name,
+        "seeds": list(range(seed, seed + seeds)),
+        "duration": duration,
+        **summary,
+        "paper_mse": PAPER_MSE.get(scene.name, {}),
+    }
+    (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    if as_json:
+        typer.echo(json.dumps(summary))
+        return
+    typer.echo(f"{scene.name}, {seeds} seeds x {duration:g} s: MSE (m²) mean ± std")
+    for method in METHODS:
+        m = summary[method]
+        paper = PAPER_MSE.get(scene.name, {}).get(method)
+        ref = f"   paper {paper:.3f}" if paper is not None else ""
+        typer.echo(
+            f"  {method:9s} {m['mse']:8.3f} ± {m['mse_std']:.3f}   rmse {m['rmse']:.2f} m"
+            f"   final {m['final_error']:.2f} m{ref}"
+        )
+    typer.echo(f"{out}: " + ", ".join(p.name for p in figures) + ", result.json")
+
+
 def register(app: typer.Typer) -> None:
     """Add these commands to the main `app`."""
     app.command("scenes")(scenes_command)

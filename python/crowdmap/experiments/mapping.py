@@ -61,7 +61,7 @@ class MappingResult:
         wherever the robot's map has modes) against the same ground truth: the floor the
         robot's ``q_covered`` must clear.
     testing : list of MapQuality
-        The final map against each testing window's ground truth.
+        The final map against each testing window's ground truth (empty with no windows).
     robot_map, truth_map : FlowMap
         The final robot map and the mapping stage's ground truth.
     collisions : int
@@ -91,7 +91,9 @@ class MappingResult:
         out: dict[str, object] = {}
         for name in ("q_hat", "q", "coverage", "q_hat_covered", "q_covered"):
             out[f"mapping_{name}"] = float(getattr(self.mapping[-1], name))
-            out[f"testing_{name}"] = float(np.mean([getattr(t, name) for t in self.testing]))
+            if self.testing:
+                values = [getattr(t, name) for t in self.testing]
+                out[f"testing_{name}"] = float(np.mean(values))
         out["uninformed_q_covered"] = float(self.uninformed_q[-1])
         out["mapped_cells"] = int(np.sum(self.robot_map.n_modes > 0))
         out["truth_cells"] = int(np.sum(self.truth_map.n_modes > 0))
@@ -127,8 +129,8 @@ def run_mapping(
     """
     cfg = config or MappingConfig()
     positive(cfg.mapping_duration, "mapping_duration")
-    if cfg.testing_windows < 1:
-        raise InputError(f"testing_windows: expected >= 1, got {cfg.testing_windows}")
+    if cfg.testing_windows < 0:
+        raise InputError(f"testing_windows: expected >= 0, got {cfg.testing_windows}")
     positive(cfg.eval_every, "eval_every")
     episode = CrowdEpisode(scene, cfg.episode)
     obs, truth = episode.reset(seed=seed)
@@ -248,6 +250,8 @@ def save_figures(result: MappingResult, out_dir: Path, title: str) -> list[Path]
     ax.set_title(title)
     curve = out_dir / "mapping_quality.png"
     fig.savefig(curve, dpi=120)
+    if not result.testing:
+        return [curve]
     heat = out_dir / "testing_loss.png"
     plot_loss_heatmap(
         result.testing[-1].loss,
