@@ -9,6 +9,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 pub mod elbow;
+pub mod flow;
 pub mod kmeans;
 
 use elbow::{choose_k, ElbowParams, Selection};
@@ -185,10 +186,77 @@ fn select_k<'py>(
     Ok(out.into_pyarray(py))
 }
 
+/// Flow-matching log-likelihood of robot-frame observations for particle poses.
+///
+/// See `python/crowdmap/_core.pyi` for the contract.
+#[pyfunction]
+#[pyo3(signature = (
+    poses, observations, origin, resolution, mode_angle, expected, calibrated, floor, gamma,
+    empty, log_tiny,
+))]
+#[allow(clippy::too_many_arguments)] // mirrors the Python model's fields one to one
+fn flow_log_likelihood<'py>(
+    py: Python<'py>,
+    poses: PyReadonlyArray2<'py, f64>,
+    observations: PyReadonlyArray2<'py, f64>,
+    origin: (f64, f64),
+    resolution: f64,
+    mode_angle: numpy::PyReadonlyArray3<'py, f64>,
+    expected: PyReadonlyArray2<'py, f64>,
+    calibrated: bool,
+    floor: f64,
+    gamma: f64,
+    empty: f64,
+    log_tiny: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let p = poses.as_array();
+    let o = observations.as_array();
+    let m = mode_angle.as_array();
+    let e = expected.as_array();
+    if p.ncols() != 3 || o.ncols() != 4 {
+        return Err(PyValueError::new_err(
+            "poses, observations: expected shapes (P, 3) and (M, 4)",
+        ));
+    }
+    let (rows, cols, k) = m.dim();
+    if e.dim() != (rows, cols) || resolution.is_nan() || resolution <= 0.0 {
+        return Err(PyValueError::new_err(
+            "mode_angle, expected, resolution: expected (R, C, K), (R, C) and resolution > 0",
+        ));
+    }
+    let poses: Vec<[f64; 3]> = p.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
+    let obs: Vec<[f64; 4]> = o
+        .rows()
+        .into_iter()
+        .map(|r| [r[0], r[1], r[2], r[3]])
+        .collect();
+    let angles: Vec<f64> = m.iter().copied().collect();
+    let expected: Vec<f64> = e.iter().copied().collect();
+    let grid = flow::FlowGrid {
+        origin: [origin.0, origin.1],
+        resolution,
+        rows,
+        cols,
+        k,
+        angles: &angles,
+        expected: &expected,
+    };
+    let score = flow::FlowScore {
+        calibrated,
+        floor,
+        gamma,
+        empty,
+    };
+    // The computation reads only Rust-owned copies, so the GIL can be released.
+    let out = py.detach(|| flow::log_likelihood(&grid, score, &poses, &obs, log_tiny));
+    Ok(out.into_pyarray(py))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kmeans_cells, m)?)?;
     m.add_function(wrap_pyfunction!(select_k, m)?)?;
+    m.add_function(wrap_pyfunction!(flow_log_likelihood, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -88,3 +88,28 @@ def select_k(
     -------
     ndarray of int64, shape (C,)
     """
+
+def flow_log_likelihood(
+    poses: NDArray[np.float64],
+    observations: NDArray[np.float64],
+    origin: tuple[float, float],
+    resolution: float,
+    mode_angle: NDArray[np.float64],
+    expected: NDArray[np.float64],
+    calibrated: bool,
+    floor: float,
+    gamma: float,
+    empty: float,
+    log_tiny: float,
+) -> NDArray[np.float64]:
+    """Flow-matching log-likelihood per particle, shape (P,), in parallel over particles.
+
+    ``poses`` (P, 3) world frame; ``observations`` (M, 4) [x, y, l, theta] robot frame;
+    the map as ``origin``, ``resolution``, ``mode_angle`` (R, C, K, NaN where absent) and
+    ``expected`` (R, C), each cell's expected q_hat for a random direction (any finite
+    value where the cell is empty). Each observation scores s = q_hat / expected
+    (``calibrated``) or q_hat / (1 + (n - 1) gamma), ``empty`` off the map or in an empty
+    cell, and adds max(log(floor + (1 - floor) s), log_tiny). Cell lookup matches
+    `crowdmap.grid.Grid.cell_of`. The model is documented in
+    `crowdmap.localization.flow_model`.
+    """

@@ -31,10 +31,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap import _core
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
-from crowdmap.metrics import direction_match
 
 SCORES = ("calibrated", "paper")
 
@@ -127,24 +127,23 @@ class FlowMatchingModel:
         obs = as_array(observations, "observations", ncols=4)
         if obs.shape[0] == 0:
             return np.zeros(p.shape[0])
-        c, s = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
-        x = p[:, 0:1] + c * obs[None, :, 0] - s * obs[None, :, 1]
-        y = p[:, 1:2] + s * obs[None, :, 0] + c * obs[None, :, 1]
-        theta = (obs[None, :, 3] + p[:, 2:3]).ravel()
-        rows, cols, inside = self.flow_map.grid.cell_of(np.column_stack((x.ravel(), y.ravel())))
-        angles = self.flow_map.mode_angle[rows, cols]
-        angles[~inside] = np.nan
-        q_hat, q, n = direction_match(theta, angles, self.gamma)
-        if self.score == "calibrated":
-            expected = self._expected[rows, cols]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                score = np.where(n > 0, q_hat / expected, self.empty)
-        else:
-            score = np.where(n > 0, q, self.empty)
-        like = self.floor + (1.0 - self.floor) * score
-        with np.errstate(divide="ignore"):
-            logp = np.log(like).reshape(p.shape[0], obs.shape[0])
-        return np.maximum(logp, _LOG_TINY).sum(axis=1)
+        # One pass over particles x observations x modes in the Rust core: the numpy
+        # version needed (P, M, K) temporaries and took 2.7 ms for 500 x 30 (the target is
+        # 0.2 ms) and 0.85 s for 100,000 particles (benchmarks/localizer_update.py).
+        grid = self.flow_map.grid
+        return _core.flow_log_likelihood(
+            p,
+            obs,
+            grid.origin,
+            grid.resolution,
+            self.flow_map.mode_angle,
+            np.nan_to_num(self._expected, nan=1.0),
+            self.score == "calibrated",
+            self.floor,
+            self.gamma,
+            self.empty,
+            _LOG_TINY,
+        )
 
 
 # log p never goes below this (a zero likelihood from the naive product would otherwise make
