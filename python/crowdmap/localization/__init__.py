@@ -3,5 +3,6 @@
 - `motion`: the differential-drive odometry motion model (AMCL's, Probabilistic Robotics'
   sample_motion_model_odometry), vectorised over particles;
 - `particle_filter`: `ParticleFilter`, augmented MCL with low-variance resampling;
-- `flow_model`: the paper's flow-matching measurement model, calibrated and robust.
+- `flow_model`: the paper's flow-matching measurement model, calibrated and robust;
+- `lidar_model`: the lidar likelihood field of a static occupancy grid (the AMCL baseline).
 """
