@@ -312,3 +312,18 @@ def test_local_observations_refuse_time_going_back_until_reset():
     assert obs.shape == (0, 4)  # a new episode starts no window from the old one
     with pytest.raises(InputError, match="odometry"):
         local.add(1.0, [1], [[1.0, 0.0]], [0.0, 0.0])
+
+
+def test_observations_move_between_robot_frames():
+    from crowdmap.observations import robot_to_world_observations, world_to_robot_observations
+
+    rng = np.random.default_rng(8)
+    world = np.column_stack(
+        (rng.uniform(-3, 3, (30, 2)), rng.uniform(0, 2, 30), rng.uniform(-np.pi, np.pi, 30))
+    )
+    pose = np.array([1.0, -2.0, 2.9])
+    back = robot_to_world_observations(world_to_robot_observations(world, pose), pose)
+    np.testing.assert_allclose(back[:, :3], world[:, :3], atol=1e-12)
+    np.testing.assert_allclose(np.cos(back[:, 3] - world[:, 3]), 1.0, atol=1e-12)
+    with pytest.raises(InputError, match="pose"):
+        world_to_robot_observations(world, [0.0, 0.0])

@@ -158,6 +158,33 @@ def robot_to_world_observations(observations: ArrayLike, poses: ArrayLike) -> ND
     )
 
 
+def world_to_robot_observations(observations: ArrayLike, pose: ArrayLike) -> NDArray[np.float64]:
+    """Express world-frame observations in the frame of a robot at `pose`.
+
+    The inverse of `robot_to_world_observations` for one pose. Together they move
+    observations between robot frames: made at poses ``then`` (N, 3), seen from ``now``,
+    ``world_to_robot_observations(robot_to_world_observations(obs, then), now)`` (with
+    odometry poses, which share one frame, the world never enters).
+
+    Parameters
+    ----------
+    observations
+        Shape (N, 4), [x, y, l, theta], world frame.
+    pose
+        Shape (3,), (x, y, theta).
+
+    Returns
+    -------
+    ndarray, shape (N, 4)
+    """
+    obs = as_array(observations, "observations", ncols=4)
+    p = as_array(pose, "pose")
+    if p.shape != (3,):
+        raise InputError(f"pose: expected (x, y, theta), got shape {p.shape}")
+    xy = world_to_robot(obs[:, :2], p)
+    return np.column_stack((xy, obs[:, 2], wrap_angle(obs[:, 3] - p[2])))
+
+
 class LocalObservations:
     """Turn a robot's pedestrian tracks into observations in its own frame, online.
 

@@ -29,7 +29,11 @@ from crowdmap.geometry import angle_difference, robot_to_world, world_to_robot, 
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.lidar_model import LikelihoodFieldModel
 from crowdmap.localization.particle_filter import ParticleFilter
-from crowdmap.observations import LocalObservations
+from crowdmap.observations import (
+    LocalObservations,
+    robot_to_world_observations,
+    world_to_robot_observations,
+)
 from crowdmap.sim.episode import CrowdEpisode, EpisodeConfig
 from crowdmap.sim.occupancy import occupancy_grid
 from crowdmap.sim.patrol import Patrol
@@ -166,13 +170,8 @@ def _to_now(
     odom_now: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """Observations made in the robot frame at their start, in the robot's frame now."""
-    out = obs.copy()
-    for i, t0 in enumerate(starts):
-        then = odom_at[round(float(t0), 6)]
-        world = robot_to_world(obs[i : i + 1, :2], then)
-        out[i, :2] = world_to_robot(world, odom_now)[0]
-        out[i, 3] = wrap_angle(obs[i, 3] + then[2] - odom_now[2])
-    return out
+    then = np.array([odom_at[round(float(t0), 6)] for t0 in starts])
+    return world_to_robot_observations(robot_to_world_observations(obs, then), odom_now)
 
 
 def summarize(runs: list[LocalizationRun]) -> dict[str, dict[str, float]]:

@@ -18,11 +18,15 @@ from numpy.typing import NDArray
 
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
-from crowdmap.geometry import angle_difference, robot_to_world, world_to_robot, wrap_angle
+from crowdmap.geometry import angle_difference, world_to_robot, wrap_angle
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.motion import sample_motion
 from crowdmap.localization.particle_filter import ParticleFilter
-from crowdmap.observations import LocalObservations
+from crowdmap.observations import (
+    LocalObservations,
+    robot_to_world_observations,
+    world_to_robot_observations,
+)
 from crowdmap.tracks import Tracks
 
 
@@ -174,14 +178,9 @@ def _to_now(
     odom_at: dict[float, NDArray[np.float64]],
     odom_now: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Re-express observations made in the robot frame at their start in today's frame."""
-    out = obs.copy()
-    for i, t0 in enumerate(starts):
-        then = odom_at[float(t0)]
-        world = robot_to_world(obs[i : i + 1, :2], then)
-        out[i, :2] = world_to_robot(world, odom_now)[0]
-        out[i, 3] = wrap_angle(obs[i, 3] + then[2] - odom_now[2])
-    return out
+    """Observations made in the robot frame at their start, in the robot's frame now."""
+    then = np.array([odom_at[float(t0)] for t0 in starts])
+    return world_to_robot_observations(robot_to_world_observations(obs, then), odom_now)
 
 
 def _sampler(flow_map: FlowMap, cells: NDArray[np.int64]):
