@@ -230,3 +230,19 @@ def test_same_seed_same_episode_across_processes():
         for _ in range(2)
     ]
     assert runs[0] == runs[1] and len(runs[0].strip()) == 64
+
+
+def test_replacing_the_state_recorder_changes_nothing(monkeypatch):
+    import hashlib
+
+    import crowdmap.sim.navground_adapter as adapter
+
+    def digest(span: int) -> str:
+        monkeypatch.setattr(adapter, "_RECORD_SPAN", span)
+        episode = CrowdEpisode(load_scene("canteen"))
+        obs, truth = episode.reset(seed=3)
+        for _ in range(120):
+            obs, truth = episode.step([0.4, 0.0])
+        return hashlib.sha256(truth.xy.tobytes() + obs.lidar.tobytes()).hexdigest()
+
+    assert digest(10**9) == digest(37)

@@ -33,6 +33,9 @@ from numpy.typing import NDArray
 from crowdmap.geometry import wrap_angle
 from crowdmap.sim.scene import Scene
 
+# Steps a navground recorder keeps before it is replaced (bounds its memory to ~8 MB).
+_RECORD_SPAN = 1000
+
 _BEHAVIORS = {
     "orca": core.behaviors.ORCABehavior,
     "social_force": core.behaviors.SocialForceBehavior,
@@ -172,14 +175,23 @@ class Engine:
         self.lidar_angles = -math.pi + 2 * math.pi * np.arange(n) / n
         self._targets = np.full((len(self._peds), 2), np.nan)
         self._steps = 0
+        self._start_recording()
+
+    def _start_recording(self) -> None:
+        """A fresh navground recorder, used only to read all states in one call.
+
+        It keeps every step it has seen (about 8 KB per step with 325 people), so it is
+        replaced every `_RECORD_SPAN` steps; starting one does not touch the world.
+        """
         self._record = ngsim.ExperimentalRun(
-            world,
-            time_step=config.dt,
+            self.world,
+            time_step=self.config.dt,
             steps=10**9,
             record_config=ngsim.RecordConfig(pose=True, twist=True),
         )
         self._record.start()
         self._record.update()
+        self._recorded = 0
 
     @property
     def time(self) -> float:
@@ -222,7 +234,11 @@ class Engine:
         ``"wall"``, ``"obstacle"``), one entry per contact during the step."""
         self.world.update(self.config.dt)
         self._steps += 1
-        self._record.update()
+        self._recorded += 1
+        if self._recorded >= _RECORD_SPAN:
+            self._start_recording()
+        else:
+            self._record.update()
         hits = []
         for a, b in self.world.collisions:
             if a is self.robot or b is self.robot:
