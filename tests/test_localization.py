@@ -286,3 +286,24 @@ def test_short_localization_run_gives_finite_errors_and_crowd_beats_odometry():
     print({m: round(summary[m]["mse"], 3) for m in METHODS})
     # Measured (seed 0): odometry 3.07 m², CrowdLocalizer 1.71 m², AMCL lost (> 100 m²).
     assert summary["crowd"]["mse"] < 0.8 * summary["odometry"]["mse"]
+
+
+def test_kld_sampling_adapts_the_particle_count():
+    def resample(pf: ParticleFilter) -> int:
+        pf._resample_pending = True  # as after an update whose weights degenerated
+        pf.predict([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        return pf.n_particles
+
+    tight = ParticleFilter(2000, kld=(500, 2000), seed=0)
+    tight.initialize([10.0, 10.0, 0.0], std=(0.05, 0.05, 0.02))
+    assert resample(tight) == 500  # one bin or two: the minimum
+    spread = ParticleFilter(500, kld=(500, 2000), random_pose=uniform_pose, seed=0)
+    spread.initialize_global()
+    assert resample(spread) == 2000  # hundreds of bins: the maximum
+    # The filter keeps working with a changing count.
+    pf = ParticleFilter(2000, alpha=(0.05,) * 4, kld=(300, 2000), seed=1)
+    pf.initialize([6.0, 2.5, 0.5], std=(1.5, 1.5, 0.2))
+    errors = drive(pf, 20)
+    assert max(errors[2:]) < 0.3 and pf.n_particles < 2000
+    with pytest.raises(InputError, match="kld"):
+        ParticleFilter(kld=(600, 500))

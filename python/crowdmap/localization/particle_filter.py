@@ -9,6 +9,8 @@ them with any measurement model's log-likelihoods. As in AMCL:
 - particles are resampled (low-variance / systematic resampling) when the effective sample
   size drops below `resample_threshold` times the particle count, at the start of the next
   prediction, so that estimates in between use the weighted particles;
+- optionally, KLD-sampling adapts the particle count at each resampling to how spread
+  the particles are (``kld=(min, max)``);
 - short- and long-term averages of the measurement likelihood (`recovery_alpha_fast`,
   `recovery_alpha_slow`) detect a lost or kidnapped robot, and a share
   max(0, 1 - w_fast / w_slow) of the resampled particles is then drawn at random poses.
@@ -77,6 +79,14 @@ class ParticleFilter:
     random_pose
         Sampler of random poses (uniform over the map's free space, say) for recovery and
         global initialisation; required when recovery is on.
+    kld
+        (min, max) particle counts for KLD-sampling (Fox 2003, as AMCL): at each
+        resampling the count adapts to how spread the particles are, between these bounds
+        (nav2: 500, 2000). None keeps `n_particles` fixed.
+    kld_err, kld_z
+        KLD-sampling's error bound and z (nav2's pf_err 0.05 and pf_z 0.99; like AMCL,
+        pf_z enters the bound directly as the normal quantile z). Bins are 0.5 m x 0.5 m
+        x 10 degrees, as in AMCL.
     max_injection
         Largest share of particles replaced by random ones at one resampling. Without a
         cap the random particles drag the likelihood average down, which asks for more of
@@ -96,6 +106,9 @@ class ParticleFilter:
         recovery_alpha_fast: float = 0.0,
         random_pose: PoseSampler | None = None,
         max_injection: float = 0.1,
+        kld: tuple[int, int] | None = None,
+        kld_err: float = 0.05,
+        kld_z: float = 0.99,
         seed: int = 0,
     ) -> None:
         if int(n_particles) != n_particles or n_particles < 1:
@@ -126,6 +139,16 @@ class ParticleFilter:
         if not 0.0 <= max_injection <= 1.0:
             raise InputError(f"max_injection: expected a share in [0, 1], got {max_injection!r}")
         self.max_injection = float(max_injection)
+        if kld is not None:
+            low, high = (int(v) for v in kld)
+            if not 1 <= low <= high:
+                raise InputError(f"kld: expected (min, max) with 1 <= min <= max, got {kld!r}")
+            if not (0 < kld_err < 1 and kld_z > 0):
+                raise InputError(f"kld_err, kld_z: expected (0, 1) and > 0, got {kld_err}, {kld_z}")
+            n_particles = min(max(int(n_particles), low), high)
+        self.kld = None if kld is None else (low, high)
+        self.kld_err, self.kld_z = float(kld_err), float(kld_z)
+        self.n_particles = int(n_particles)
         self.rng = np.random.default_rng(seed)
         self.particles = np.zeros((self.n_particles, 3))
         self.log_weights = np.zeros(self.n_particles)
@@ -230,15 +253,19 @@ class ParticleFilter:
         return float(1.0 / np.sum(w * w))
 
     def _resample(self) -> None:
-        n = self.n_particles
+        n_old = self.n_particles
+        if self.kld is None:
+            n = n_old
+            positions = (self.rng.uniform() + np.arange(n)) / n
+            index = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n_old - 1)
+        else:
+            index = self._kld_sample()
+            n = index.size
         inject = 0
         if self.recovery and self.w_slow > 0:
             share = min(max(0.0, 1.0 - self.w_fast / self.w_slow), self.max_injection)
             inject = int(self.rng.binomial(n, share))
-        keep = n - inject
-        positions = (self.rng.uniform() + np.arange(keep)) / max(keep, 1)
-        index = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n - 1)
-        particles = self.particles[index]
+        particles = self.particles[index[: n - inject]]
         if inject:
             assert self.random_pose is not None
             # Unlike AMCL, the averages are not reset after injecting (Thrun et al.'s
@@ -247,9 +274,36 @@ class ParticleFilter:
             # random particles and stayed lost.
             particles = np.vstack((particles, self.random_pose(inject, self.rng)))
         self.particles = particles
+        self.n_particles = n
         self.log_weights = np.zeros(n)
         self.n_resamples += 1
         self.n_injected += inject
+
+    def _kld_sample(self) -> NDArray[np.int64]:
+        """Indices drawn (i.i.d. by weight) until the KLD bound for the bins they cover."""
+        assert self.kld is not None
+        low, high = self.kld
+        index = self.rng.choice(self.n_particles, size=high, p=self.weights)
+        drawn = self.particles[index]
+        bins = np.column_stack(
+            (
+                np.floor(drawn[:, 0] / 0.5),
+                np.floor(drawn[:, 1] / 0.5),
+                np.floor(drawn[:, 2] / np.deg2rad(10.0)),
+            )
+        ).astype(np.int64)
+        _, first = np.unique(bins, axis=0, return_index=True)
+        is_new = np.zeros(high, dtype=np.int64)
+        is_new[first] = 1
+        k = np.cumsum(is_new).astype(np.float64)
+        km1 = np.maximum(k - 1.0, 1.0)
+        a = 2.0 / (9.0 * km1)
+        bound = km1 / (2.0 * self.kld_err) * (1.0 - a + np.sqrt(a) * self.kld_z) ** 3
+        bound = np.where(k > 1, bound, low)
+        count = np.arange(1, high + 1)
+        enough = np.flatnonzero((count >= bound) & (count >= low))
+        n = int(count[enough[0]]) if enough.size else high
+        return index[:n]
 
     # --------------------------------------------------------------- estimate
 
