@@ -253,19 +253,21 @@ class ParticleFilter:
         return float(1.0 / np.sum(w * w))
 
     def _resample(self) -> None:
-        n_old = self.n_particles
-        if self.kld is None:
-            n = n_old
-            positions = (self.rng.uniform() + np.arange(n)) / n
-            index = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n_old - 1)
-        else:
-            index = self._kld_sample()
-            n = index.size
+        # KLD picks the new count first; its draws are i.i.d., so dropping the last ones
+        # for injection is unbiased. Systematic resampling spreads its draws over the
+        # particle order, so it draws exactly the number kept.
+        index = self._kld_sample() if self.kld is not None else None
+        n = self.n_particles if index is None else index.size
         inject = 0
         if self.recovery and self.w_slow > 0:
             share = min(max(0.0, 1.0 - self.w_fast / self.w_slow), self.max_injection)
             inject = int(self.rng.binomial(n, share))
-        particles = self.particles[index[: n - inject]]
+        keep = n - inject
+        if index is None:
+            positions = (self.rng.uniform() + np.arange(keep)) / max(keep, 1)
+            cumulative = np.cumsum(self.weights)
+            index = np.minimum(np.searchsorted(cumulative, positions), self.n_particles - 1)
+        particles = self.particles[index[:keep]]
         if inject:
             assert self.random_pose is not None
             # Unlike AMCL, the averages are not reset after injecting (Thrun et al.'s
