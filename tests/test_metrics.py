@@ -303,3 +303,18 @@ def test_held_out_score_leaves_out_slow_observations():
     assert fast.n_observations == 1 and fast.n_slow == 2 and fast.q_hat == 1.0
     # With dt = 0.25 s, 0.1 m is 0.4 m/s: only the slowest is left out.
     assert held_out_score(fm, obs, min_speed=0.2, dt=0.25).n_slow == 1
+
+
+def test_trajectory_errors_by_hand():
+    from crowdmap.metrics import trajectory_errors
+
+    truth = np.zeros((4, 3))
+    estimate = np.array([[0.0, 0.0, 0.0], [3.0, 4.0, 0.5], [0.0, 0.5, -0.5], [0.6, 0.8, PI]])
+    e = trajectory_errors(estimate, truth)
+    assert e["mse"] == pytest.approx((0 + 25 + 0.25 + 1) / 4)
+    assert e["rmse"] == pytest.approx(np.sqrt(26.25 / 4))
+    assert e["final_error"] == pytest.approx(1.0)
+    assert e["heading_error"] == pytest.approx((0 + 0.5 + 0.5 + PI) / 4)
+    assert e["share_above_1m"] == 0.25
+    with pytest.raises(InputError, match="estimate, truth"):
+        trajectory_errors(estimate[:2], truth)

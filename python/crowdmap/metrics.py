@@ -215,3 +215,39 @@ def map_quality(flow_map: FlowMap, reference: FlowMap, gamma: float = 0.5) -> Ma
         q_covered=float(cell_q[covered].mean()) if covered.any() else float("nan"),
         loss=loss,
     )
+
+
+def position_errors(estimate: ArrayLike, truth: ArrayLike) -> NDArray[np.float64]:
+    """Distance between estimated and true positions at each step, shape (T,), metres.
+
+    Parameters
+    ----------
+    estimate, truth
+        Poses (x, y, theta), shape (T, 3), world frame.
+    """
+    est = as_array(estimate, "estimate", ncols=3)
+    tru = as_array(truth, "truth", ncols=3)
+    if est.shape != tru.shape:
+        raise InputError(f"estimate, truth: expected equal shapes, got {est.shape}, {tru.shape}")
+    return np.hypot(est[:, 0] - tru[:, 0], est[:, 1] - tru[:, 1])
+
+
+def trajectory_errors(estimate: ArrayLike, truth: ArrayLike) -> dict[str, float]:
+    """Localization error of a trajectory (the paper's Table 1 metric and companions).
+
+    Returns
+    -------
+    dict
+        ``mse`` (m², mean over steps of the squared position error), ``rmse`` (m),
+        ``final_error`` (m), ``heading_error`` (rad, mean absolute) and ``share_above_1m``
+        (share of steps with a position error above 1 m).
+    """
+    d = position_errors(estimate, truth)
+    heading = angle_difference(np.asarray(estimate)[:, 2], np.asarray(truth)[:, 2])
+    return {
+        "mse": float(np.mean(d**2)),
+        "rmse": float(np.sqrt(np.mean(d**2))),
+        "final_error": float(d[-1]),
+        "heading_error": float(np.mean(heading)),
+        "share_above_1m": float(np.mean(d > 1.0)),
+    }

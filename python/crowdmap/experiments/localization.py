@@ -25,10 +25,11 @@ from numpy.typing import NDArray
 
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.flowmap import FlowMap
-from crowdmap.geometry import angle_difference, robot_to_world, world_to_robot, wrap_angle
+from crowdmap.geometry import robot_to_world, world_to_robot, wrap_angle
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.lidar_model import LikelihoodFieldModel
 from crowdmap.localization.particle_filter import ParticleFilter
+from crowdmap.metrics import position_errors, trajectory_errors
 from crowdmap.observations import (
     LocalObservations,
     robot_to_world_observations,
@@ -71,17 +72,12 @@ class LocalizationRun:
     people_seen: NDArray[np.int64]
 
     def errors(self, method: str) -> dict[str, float]:
-        """``mse`` (m²), ``rmse`` (m), ``final_error`` (m), ``heading_error`` (rad, mean)
-        and ``share_above_1m``."""
-        est = self.estimates[method]
-        d = np.hypot(*(est[:, :2] - self.truth[:, :2]).T)
-        return {
-            "mse": float(np.mean(d**2)),
-            "rmse": float(np.sqrt(np.mean(d**2))),
-            "final_error": float(d[-1]),
-            "heading_error": float(np.mean(angle_difference(est[:, 2], self.truth[:, 2]))),
-            "share_above_1m": float(np.mean(d > 1.0)),
-        }
+        """`crowdmap.metrics.trajectory_errors` of one method."""
+        return trajectory_errors(self.estimates[method], self.truth)
+
+    def position_error(self, method: str) -> NDArray[np.float64]:
+        """One method's position error at each step, shape (T,), metres."""
+        return position_errors(self.estimates[method], self.truth)
 
 
 def run_localization(
@@ -216,7 +212,7 @@ def save_figures(runs: list[LocalizationRun], out_dir: Path, title: str) -> list
     fig = Figure(figsize=(9, 4.5), layout="constrained")
     ax = fig.add_subplot()
     for method in METHODS:
-        err = np.array([np.hypot(*(r.estimates[method][:, :2] - r.truth[:, :2]).T) for r in runs])
+        err = np.array([r.position_error(method) for r in runs])
         ax.plot(runs[0].time, err.mean(axis=0), color=colours[method], label=method)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(f"position error (m), mean of {len(runs)} seeds")
@@ -231,9 +227,7 @@ def save_figures(runs: list[LocalizationRun], out_dir: Path, title: str) -> list
     seen = np.concatenate([r.people_seen for r in runs])
     edges = np.unique(np.percentile(seen, np.linspace(0, 100, 7)).round())
     for method in METHODS:
-        err = np.concatenate(
-            [np.hypot(*(r.estimates[method][:, :2] - r.truth[:, :2]).T) for r in runs]
-        )
+        err = np.concatenate([r.position_error(method) for r in runs])
         bins = np.clip(np.digitize(seen, edges[1:-1]), 0, len(edges) - 2)
         means = [
             err[bins == b].mean() if np.any(bins == b) else np.nan for b in range(len(edges) - 1)

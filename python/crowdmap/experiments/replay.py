@@ -18,10 +18,11 @@ from numpy.typing import NDArray
 
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
-from crowdmap.geometry import angle_difference, world_to_robot, wrap_angle
+from crowdmap.geometry import world_to_robot, wrap_angle
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.motion import sample_motion
 from crowdmap.localization.particle_filter import ParticleFilter
+from crowdmap.metrics import trajectory_errors
 from crowdmap.observations import (
     LocalObservations,
     robot_to_world_observations,
@@ -67,16 +68,8 @@ class ReplayResult:
     crowd: NDArray[np.float64]
 
     def errors(self, method: str) -> dict[str, float]:
-        """``mse`` (m², mean over the trajectory), ``rmse`` (m), ``final_error`` (m) and
-        ``heading_error`` (mean, rad) of ``"odometry"`` or ``"crowd"``."""
-        est = getattr(self, method)
-        d = np.hypot(*(est[:, :2] - self.truth[:, :2]).T)
-        return {
-            "mse": float(np.mean(d**2)),
-            "rmse": float(np.sqrt(np.mean(d**2))),
-            "final_error": float(d[-1]),
-            "heading_error": float(np.mean(angle_difference(est[:, 2], self.truth[:, 2]))),
-        }
+        """`crowdmap.metrics.trajectory_errors` of ``"odometry"`` or ``"crowd"``."""
+        return trajectory_errors(getattr(self, method), self.truth)
 
 
 def pick_track(tracks: Tracks, start: float, min_duration: float) -> int:
