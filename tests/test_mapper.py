@@ -95,9 +95,10 @@ def test_corridor_counts_and_meta(corridor_obs, corridor_map):
         & (corridor_obs[:, 1] >= 0)
         & (corridor_obs[:, 1] < 3)
     )
-    fast = corridor_obs[:, 2] >= 0.2
-    assert meta["n_outside"] == int(np.sum(~inside & fast))
-    assert corridor_map.cell_count.sum() == int(np.sum(inside & fast))
+    # Outside counts everything off the extent; cell_count everything on it, slow or not.
+    assert meta["n_outside"] == int(np.sum(~inside)) > 0
+    assert corridor_map.cell_count.sum() == int(np.sum(inside))
+    assert meta["n_slow"] == int(np.sum(corridor_obs[:, 2] < 0.2))
     # Modes cluster a sample of the cell; their counts never exceed the cell's count.
     assert np.all(corridor_map.mode_count.sum(axis=2) <= corridor_map.cell_count)
 
