@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from crowdmap.sim.episode import CrowdEpisode
+from crowdmap.sim.episode import CrowdEpisode, EpisodeConfig
+from crowdmap.sim.navground_adapter import EngineConfig
 from crowdmap.sim.scene import builtin_scenes, load_scene
 
 STILL = 0.1  # m/s
@@ -27,15 +28,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=300.0, help="simulated s")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--pedestrian-range",
+        type=float,
+        default=None,
+        help="pedestrians' avoidance range, m (default: the engine's)",
+    )
+    parser.add_argument("--scenes", nargs="*", default=None, help="default: all built-in")
     args = parser.parse_args()
+    engine = (
+        EngineConfig()
+        if args.pedestrian_range is None
+        else EngineConfig(pedestrian_sensing_range=args.pedestrian_range)
+    )
     print(f"{args.duration:g} s per scene, seed {args.seed}")
     print(
         f"{'scene':12s} {'target':>7s} {'density min..max':>17s} {'speed':>6s} "
         f"{'still>=5s':>9s} {'replaced':>9s} {'per min':>8s}"
     )
-    for name in builtin_scenes():
+    for name in args.scenes or builtin_scenes():
         scene = load_scene(name)
-        episode = CrowdEpisode(scene)
+        episode = CrowdEpisode(scene, EpisodeConfig(engine=engine))
         _, truth = episode.reset(seed=args.seed)
         x0, y0, x1, y1 = scene.bounds
         still = np.zeros(scene.n_pedestrians)

@@ -43,9 +43,9 @@ class SensorConfig:
     odometry_alpha
         AMCL-style differential-drive odometry noise (alpha1..alpha4, variances per
         squared motion), applied at every step. 0.01 each: nav2's defaults (0.2) are a
-        filter's deliberately pessimistic model and, applied as real wheel noise at 10 Hz,
-        drifted 2.6 m in one minute of fountain patrol; at 0.01 a 1 s window's heading
-        error is about 1 degree (see `crowdmap.observations.LocalObservations`).
+        filter's deliberately pessimistic model, twenty times this variance; at 0.01 a
+        1 s window's heading error is about 1 degree (see
+        `crowdmap.observations.LocalObservations`).
     """
 
     perception_range: float = 5.0
