@@ -50,6 +50,18 @@ def test_same_seed_same_episode_bit_for_bit():
     assert a[-1][1].xy.tobytes() != c[-1][1].xy.tobytes()
 
 
+def test_an_episode_without_lidar_is_the_same_episode_without_the_scan():
+    scene = load_scene("fountain")
+    _, full = run(scene, seed=5, steps=40)
+    episode = CrowdEpisode(scene, lidar=False)
+    bare = [episode.reset(seed=5)] + [episode.step((0.4, 0.0)) for _ in range(40)]
+    for (oa, ta), (ob, tb) in zip(full, bare, strict=True):
+        assert ob.lidar.shape == (0,) and oa.lidar.shape == (360,)
+        assert ta.xy.tobytes() == tb.xy.tobytes()
+        assert oa.track_xy.tobytes() == ob.track_xy.tobytes()
+        assert oa.odometry.tobytes() == ob.odometry.tobytes()
+
+
 def test_nobody_starts_inside_geometry_or_on_top_of_someone():
     for name in ("fountain", "canteen", "conference"):
         scene = load_scene(name)

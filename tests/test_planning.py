@@ -16,6 +16,7 @@ from crowdmap.planning import (
     make_planner,
     read_ros_map,
 )
+from crowdmap.planning.costmap import OFFSETS
 
 EAST, NORTH, WEST, SOUTH, NE = (
     4,
@@ -144,6 +145,30 @@ def test_live_flow_opposite_walkers_cancel_resistance_not_lubrication() -> None:
     cm.live = LiveFlow.from_observations(grid, [[1.5, 1.5, 1.2, np.pi / 2], [1.5, 1.5, 0.1, 0]])
     c = cm.move_costs()[1, 1]
     assert c[NORTH] == pytest.approx(1.0 - 0.5) and c[SOUTH] == pytest.approx(1.0 + 0.5)
+
+
+def test_live_layer_replaces_the_mapped_costs_of_the_cells_it_covers_only() -> None:
+    rng = np.random.default_rng(3)
+    grid = Grid((0, 0), 0.5, (12, 16))
+    blocked = rng.random((12, 16)) < 0.1
+    cm = Costmap(grid, blocked, rng.normal(size=(12, 16, 2, 2)) * 0.4, rng.random((12, 16)) < 0.8)
+    before = cm.move_costs()
+    cm.live = LiveFlow.from_observations(
+        grid, rng.uniform([0, 0, 0.5, -4], [8, 6, 1.5, 4], (30, 4))
+    )
+    with_live, seen = cm.move_costs(), cm.live.seen
+    assert np.array_equal(with_live[~seen], before[~seen])
+    steps = OFFSETS[:, ::-1] * 0.5
+    length = np.linalg.norm(steps, axis=1)
+    rc = -(cm.live.mean_direction[seen] @ steps.T)
+    expect = np.maximum(length + rc + 0.5 * cm.live.mean_abs_sin[seen] * length, 0.2 * length)
+    free = np.isfinite(before[seen])  # blocked moves stay blocked
+    assert np.array_equal(np.isinf(with_live), np.isinf(before))
+    assert np.allclose(with_live[seen][free], expect[free])
+    cm.live = None
+    assert np.array_equal(cm.move_costs(), before)
+    cm.blocked = np.ones_like(blocked)  # a replaced layer is not served from the cache
+    assert np.isinf(cm.move_costs()).all()
 
 
 def test_bad_start_and_goal() -> None:

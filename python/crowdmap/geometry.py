@@ -6,6 +6,8 @@ Angles are radians, counter-clockwise from +x, wrapped to (-pi, pi]. A pose is
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -23,6 +25,11 @@ def wrap_angle(theta: ArrayLike) -> NDArray[np.float64]:
     ndarray
         Same shape, in (-pi, pi]; exactly pi for inputs congruent to pi.
     """
+    if isinstance(theta, float | int):
+        # Scalar fast path (10x cheaper than numpy's); Python's float % and np.mod round
+        # identically (both fmod, then one add of the divisor when the signs differ).
+        w = math.pi - (math.pi - theta) % (2 * math.pi)
+        return np.float64(w + 2 * math.pi if w <= -math.pi else w)
     wrapped = np.pi - np.mod(np.pi - np.asarray(theta, dtype=np.float64), 2 * np.pi)
     # Round-off can land exactly on -pi (e.g. for the float just above pi): fold it over.
     return np.where(wrapped <= -np.pi, wrapped + 2 * np.pi, wrapped)

@@ -132,7 +132,7 @@ def run_mapping(
     if cfg.testing_windows < 0:
         raise InputError(f"testing_windows: expected >= 0, got {cfg.testing_windows}")
     positive(cfg.eval_every, "eval_every")
-    episode = CrowdEpisode(scene, cfg.episode)
+    episode = CrowdEpisode(scene, cfg.episode, lidar=False)  # mapping reads no scan
     obs, truth = episode.reset(seed=seed)
     route = scene.robot.patrol or [s[:2] for s in scene.robot.starts]
     patrol = Patrol(route, speed=cfg.patrol_speed)

@@ -209,7 +209,7 @@ def run_navigation(
         raise InputError(f"task: scene {scene.name!r} has {len(tasks)} tasks, got index {task}")
     start_pose = np.asarray(tasks[task].start, dtype=np.float64)
     goal = np.asarray(tasks[task].goal, dtype=np.float64)
-    episode = CrowdEpisode(scene, cfg.episode)
+    episode = CrowdEpisode(scene, cfg.episode, lidar=localizer == "amcl")
     obs, truth = episode.reset(seed=seed, start=start_pose)
     lidar = flow = None
     if localizer == "amcl":

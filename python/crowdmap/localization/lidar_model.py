@@ -70,6 +70,7 @@ class LikelihoodFieldModel:
         self.sigma_hit = positive(sigma_hit, "sigma_hit")
         self.max_distance = positive(max_distance, "max_distance")
         self.z_hit, self.z_rand = float(z_hit), float(z_rand)
+        self.scan_size = int(angles.size)
         step = max(1, angles.size // int(max_beams))
         self.beams = np.arange(0, angles.size, step)[: int(max_beams)]
         self.beam_angles = angles[self.beams]
@@ -95,7 +96,12 @@ class LikelihoodFieldModel:
         ndarray, shape (P,)
         """
         p = as_array(poses, "poses", ncols=3)
-        r = as_array(ranges, "ranges")[self.beams]
+        scan = as_array(ranges, "ranges")
+        if scan.shape != (self.scan_size,):
+            raise InputError(
+                f"ranges: expected the full scan of shape ({self.scan_size},), got {scan.shape}"
+            )
+        r = scan[self.beams]
         use = r < self.max_range - 1e-6
         r, a = r[use], self.beam_angles[use]
         if r.size == 0:

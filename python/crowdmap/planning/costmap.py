@@ -32,6 +32,7 @@ an infinite penalty the unseen cells count as blocked (the flow-only mode).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -246,7 +247,11 @@ class Costmap:
         return scale * self.grid.resolution
 
     def move_costs(self, flow: bool = True) -> NDArray[np.float64]:
-        """Cost of every move, shape (rows, cols, 8), metres-equivalent.
+        """Cost of every move, shape (rows, cols, 8), metres-equivalent (a new array).
+
+        The static and flow layers' costs are computed once and cached (treat those layers
+        as fixed after `build`; replace an array to change it); the live layer is applied
+        to the cells it covers at each call, so a replan costs O(cells seen).
 
         Parameters
         ----------
@@ -254,35 +259,62 @@ class Costmap:
             False gives plain distance (the static layer only), for a shortest-path
             planner.
         """
-        res = self.grid.resolution
-        steps = OFFSETS[:, ::-1].astype(np.float64) * res  # (dx, dy) = (dcol, drow)
-        length = np.linalg.norm(steps, axis=1)  # (8,)
-        rows, cols = self.grid.shape
-        if flow:
+        if not flow:
+            return self._cached("distance", self._distance_costs).copy()
+        cost = self._cached("flow", self._flow_costs).copy()
+        if self.live is not None and self.live.seen.any():
+            cells = np.nonzero(self.live.seen)
+            steps, length = self._steps()
             p = self.params
-            f = self.mode_vectors
-            # (rows, cols, 8): sum_i v . f_i and sum_i |v x f_i| for every move
-            rc = -np.einsum("rckx,dx->rcd", f, steps)
-            lc = np.abs(f[..., 0, None] * steps[:, 1] - f[..., 1, None] * steps[:, 0]).sum(axis=2)
-            observed = self.observed
-            if self.live is not None:
-                seen = self.live.seen[..., None]
-                rc = np.where(seen, -np.einsum("rcx,dx->rcd", self.live.mean_direction, steps), rc)
-                lc = np.where(seen, self.live.mean_abs_sin * length, lc)
-                observed = observed | self.live.seen
-            cost = np.maximum(length + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
-            unseen = (1.0 + p.unobserved_penalty) * length
-            cost = np.where(observed[..., None], cost, unseen)
-        else:
-            cost = np.broadcast_to(length, (rows, cols, 8)).copy()
-        return self._block(cost)
+            # the same arithmetic as the mapped modes' for one (K = 1) mode per cell
+            rc = -np.einsum("nx,dx->nd", self.live.mean_direction[cells], steps)
+            lc = self.live.mean_abs_sin[cells] * length
+            live = np.maximum(length + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
+            bad = self._cached("bad", self._bad_moves)[cells]
+            cost[cells] = np.where(bad, np.inf, live)
+        return cost
+
+    def _cached(self, name: str, compute: Callable[[], NDArray]) -> NDArray:
+        """`compute()` cached under `name` while the layers and params stay the same."""
+        key = (id(self.blocked), id(self.mode_vectors), id(self.observed), self.params)
+        cache = self.__dict__.setdefault("_cache", {})
+        if cache.get("key") != key:
+            cache.clear()
+            cache["key"] = key
+        if name not in cache:
+            cache[name] = compute()
+        return cache[name]
+
+    def _steps(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The 8 moves as (dx, dy) in metres, (8, 2), and their lengths (8,)."""
+        steps = OFFSETS[:, ::-1].astype(np.float64) * self.grid.resolution
+        return steps, np.linalg.norm(steps, axis=1)
+
+    def _distance_costs(self) -> NDArray[np.float64]:
+        _, length = self._steps()
+        return self._block(np.broadcast_to(length, (*self.grid.shape, 8)).copy())
+
+    def _flow_costs(self) -> NDArray[np.float64]:
+        """Move costs of the static and flow layers (no live layer)."""
+        steps, length = self._steps()
+        p = self.params
+        f = self.mode_vectors
+        # (rows, cols, 8): sum_i v . f_i and sum_i |v x f_i| for every move
+        rc = -np.einsum("rckx,dx->rcd", f, steps)
+        lc = np.abs(f[..., 0, None] * steps[:, 1] - f[..., 1, None] * steps[:, 0]).sum(axis=2)
+        cost = np.maximum(length + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
+        unseen = (1.0 + p.unobserved_penalty) * length
+        return self._block(np.where(self.observed[..., None], cost, unseen))
+
+    def _bad_moves(self) -> NDArray[np.bool_]:
+        """(rows, cols, 8) moves `_block` forbids."""
+        return np.isinf(self._block(np.zeros((*self.grid.shape, 8))))
 
     def _block(self, cost: NDArray[np.float64]) -> NDArray[np.float64]:
         """Set moves leaving the grid, touching a blocked cell or cutting its corner to
-        inf."""
+        inf (in place; returns `cost`)."""
         rows, cols = self.grid.shape
         padded = np.pad(self.blocked, 1, constant_values=True)
-        cost = cost.copy()
         for d, (dr, dc) in enumerate(OFFSETS):
             target = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
             bad = self.blocked | target

@@ -125,23 +125,24 @@ class Crowd:
         return placed
 
     def _place_on_path(self, i: int, others: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Put person i at the least crowded of several random points of its path."""
-        tries = [self._point_on_path(i) for _ in range(_PLACEMENT_TRIES)]
-        best = self._least_crowded([t[0] for t in tries], others, self.walkers.radius[i])
-        spot, self._next[i] = tries[best]
-        self._target[i] = self._path[i][self._next[i]]
-        self._origin[i] = spot
-        return spot
-
-    def _point_on_path(self, i: int) -> tuple[NDArray[np.float64], int]:
-        """A uniform point along person i's path, and the index of its leg's end."""
+        """Put person i at the least crowded of several uniform points along its path."""
         path = self._path[i]
         closed = self._loops[self.walkers.group[i]]
         legs = np.concatenate((path, path[:1])) if closed else path
         length = np.linalg.norm(np.diff(legs, axis=0), axis=1)
-        leg = int(self.rng.choice(length.size, p=length / length.sum()))
-        u = self.rng.uniform()
-        return legs[leg] + u * (legs[leg + 1] - legs[leg]), (leg + 1) % len(path)
+        # Each try is a leg drawn in proportion to its length, then a point along it: the
+        # same draws, in the same order, as rng.choice(p=...) and rng.uniform() per try.
+        cdf = np.cumsum(length / length.sum())
+        cdf /= cdf[-1]
+        u = self.rng.random((_PLACEMENT_TRIES, 2))
+        leg = cdf.searchsorted(u[:, 0], side="right")
+        tries = legs[leg] + u[:, 1:] * (legs[leg + 1] - legs[leg])
+        best = self._least_crowded(tries, others, self.walkers.radius[i])
+        spot = tries[best]
+        self._next[i] = (leg[best] + 1) % len(path)
+        self._target[i] = path[self._next[i]]
+        self._origin[i] = spot
+        return spot
 
     def _journey(self, i: int, route: FlowRoute) -> NDArray[np.float64]:
         """A new source -> via -> sink path for person i."""
@@ -157,11 +158,11 @@ class Crowd:
         return np.vstack((a, b))
 
     def _least_crowded(
-        self, candidates: list[NDArray[np.float64]], others: NDArray[np.float64], radius: float
+        self, candidates: NDArray[np.float64], others: NDArray[np.float64], radius: float
     ) -> int:
-        """Index of the first candidate clear of others and geometry, else of the one with
-        the most room."""
-        c = np.asarray(candidates)
+        """Index of the first candidate (C, 2) clear of others and geometry, else of the one
+        with the most room."""
+        c = candidates
         room = np.full(len(c), np.inf)
         if len(others):
             d = np.linalg.norm(c[:, None, :] - others[None, :, :], axis=2)
@@ -260,7 +261,7 @@ class Crowd:
     ) -> NDArray[np.float64]:
         """A free spot in the source region containing `first` (or `first` itself)."""
         source = min(route.sources, key=lambda s: np.hypot(*(np.asarray(s.center) - first)))
-        candidates = [first] + [_uniform_in(source, self.rng) for _ in range(_PLACEMENT_TRIES)]
+        candidates = np.vstack((first, _uniform_in(source, self.rng, _PLACEMENT_TRIES)))
         near = np.linalg.norm(positions - first, axis=1) < max(source.size) + 2.0
         near[i] = False
         best = self._least_crowded(candidates, positions[near], self.walkers.radius[i])
@@ -271,9 +272,13 @@ class Crowd:
         return self._target.copy()
 
 
-def _uniform_in(region: Region, rng: np.random.Generator) -> NDArray[np.float64]:
+def _uniform_in(region: Region, rng: np.random.Generator, n: int | None = None) -> NDArray:
+    """A uniform point (2,) of `region`, or `n` of them (n, 2), m."""
     (cx, cy), (w, h) = region.center, region.size
-    return np.array([cx + rng.uniform(-w / 2, w / 2), cy + rng.uniform(-h / 2, h / 2)])
+    # rng.uniform(low, high) is low + (high - low) * rng.random(): the same draws in the
+    # same order as one point after another.
+    u = rng.random(2 if n is None else (n, 2))
+    return np.array([cx, cy]) + (np.array([-w / 2, -h / 2]) + np.array([w, h]) * u)
 
 
 def _offset_path(points: NDArray[np.float64], offset: float, closed: bool) -> NDArray:

@@ -81,7 +81,8 @@ class Observation:
     track_xy : (M, 2)
         Their positions in the robot frame (x forward, y left), m.
     lidar : (B,)
-        Ranges, m, beams at `CrowdEpisode.lidar_angles` (robot frame).
+        Ranges, m, beams at `CrowdEpisode.lidar_angles` (robot frame); empty (0,) when
+        the episode runs without lidar.
     odometry : (3,)
         The wheel odometry's pose estimate (x, y, theta) in its own frame, which starts
         at the robot's start pose.
@@ -130,11 +131,18 @@ class CrowdEpisode:
         The scene (see `crowdmap.sim.scene.load_scene`).
     config
         Physics and sensor settings.
+    lidar
+        Whether to simulate the lidar scan. Without it ``Observation.lidar`` is empty,
+        which saves about a fifth of a millisecond per step when nothing reads the scan;
+        nothing else changes (the scan's noise has its own random stream).
     """
 
-    def __init__(self, scene: Scene, config: EpisodeConfig | None = None) -> None:
+    def __init__(
+        self, scene: Scene, config: EpisodeConfig | None = None, lidar: bool = True
+    ) -> None:
         self.scene = scene
         self.config = config or EpisodeConfig()
+        self.lidar = bool(lidar)
         n = self.config.engine.lidar_beams
         self.lidar_angles = -np.pi + 2 * np.pi * np.arange(n) / n
         self._engine: Engine | None = None
@@ -210,7 +218,7 @@ class CrowdEpisode:
         if v.shape != (2,):
             raise InputError(f"velocity: expected (vx, vy), got shape {v.shape}")
         engine = self._engine
-        positions, velocities, pose = engine.states()
+        positions, velocities, pose = self._states  # nothing moved since the last reading
         targets, respawned, spots = self._crowd.targets(positions, velocities, self.dt)
         engine.teleport(respawned, spots)
         engine.set_targets(targets)
@@ -245,14 +253,16 @@ class CrowdEpisode:
 
     def _sense(self, collisions: list[str]) -> tuple[Observation, Truth]:
         assert self._engine is not None
-        positions, velocities, pose = self._engine.states()
+        self._states = self._engine.states()
+        positions, velocities, pose = self._states
         odometry = self._odometry.update(self._last_pose, pose)
         self._last_pose = pose
         ids, xy = self._tracker.observe(
             pose, self._ids, positions, self._crowd.walkers.radius, self.scene.segments
         )
         t = self._engine.time
-        observation = Observation(t, ids, xy, self._engine.lidar(), odometry)
+        scan = self._engine.lidar() if self.lidar else np.zeros(0)
+        observation = Observation(t, ids, xy, scan, odometry)
         truth = Truth(t, pose, self._ids.copy(), positions, velocities, collisions)
         return observation, truth
 
