@@ -138,17 +138,26 @@ def uniform_pose(n: int, rng: np.random.Generator) -> np.ndarray:
     )
 
 
-def drive(pf: ParticleFilter, steps: int, kidnap_at: int | None = None) -> list[float]:
+def drive(
+    pf: ParticleFilter, steps: int, kidnap_at: int | None = None, injected: list | None = None
+) -> list[float]:
+    """Position errors (m) after each update; `injected` gets the count of random
+    particles injected so far, after each update."""
     model, rng = FlowMatchingModel(field_map()), np.random.default_rng(3)
     pose, odom, errors = np.array([4.0, 4.0, 0.3]), np.array([4.0, 4.0, 0.3]), []
     for k in range(steps):
+        # 0.2 m straight ahead: in the odometry's frame and in the world's; a kidnapping
+        # moves the robot, not the odometry, which goes on measuring straight ahead
+        odom_step = np.array([0.2 * np.cos(odom[2]), 0.2 * np.sin(odom[2]), 0.0])
+        pf.predict(odom, odom + odom_step)
+        odom = odom + odom_step
         step = np.array([0.2 * np.cos(pose[2]), 0.2 * np.sin(pose[2]), 0.0])
-        pf.predict(odom, odom + step)
-        odom = odom + step
         pose = np.array([14.0, 12.0, -2.0]) if k == kidnap_at else pose + step
         obs = crowd_around(pose, rng)
         pf.update(FlowMatchingModel.log_likelihood(model, pf.particles, obs), len(obs))
         errors.append(float(np.hypot(*(pf.estimate().pose[:2] - pose[:2]))))
+        if injected is not None:
+            injected.append(pf.n_injected)
     return errors
 
 
@@ -171,19 +180,23 @@ def test_converges_from_a_wrong_initial_pose():
     assert max(errors[2:]) < 0.3
 
 
-def test_kidnapped_robot_is_found_again_only_with_recovery():
-    found = 0
+def test_kidnapped_robot_is_found_again_and_kept_only_with_recovery():
+    locked = 0
     for seed in (1, 2, 3, 4):
         pf = recovering(seed)
         pf.initialize([4.0, 4.0, 0.3], std=(0.3, 0.3, 0.1))
-        errors = drive(pf, 70, kidnap_at=35)
+        injected: list[int] = []
+        errors = drive(pf, 90, kidnap_at=35, injected=injected)
         assert errors[34] < 0.3 and errors[35] > 5.0 and pf.n_injected > 0
-        found += min(errors[36:]) < 0.5
+        # found, and no longer injecting: it stays found
+        locked += max(errors[70:]) < 0.5 and injected[80] == injected[-1]
         plain = ParticleFilter(1000, alpha=(0.05,) * 4, seed=seed)
         plain.initialize([4.0, 4.0, 0.3], std=(0.3, 0.3, 0.1))
         assert min(drive(plain, 70, kidnap_at=35)[36:]) > 2.0  # never finds it
-    # Measured: found again in all four runs, after 14 to 29 updates.
-    assert found >= 3
+    # Measured: seeds 1, 3 and 4 lock again 15, 11 and 31 updates after the kidnapping
+    # and stay locked; seed 2 is still lost after 55; of seeds 1-20, 12 are locked by
+    # update 70.
+    assert locked >= 3
 
 
 def test_degenerate_likelihoods_never_give_nan():

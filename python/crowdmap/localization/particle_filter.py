@@ -73,9 +73,10 @@ class ParticleFilter:
         its 5-10 Hz laser updates; crowd observations complete about once a second, so
         0.01 and 0.2 keep roughly the same time constants in seconds (about 100 s and
         5 s). Measured limits: on the ETH/UCY replays recovery fired on ordinary
-        likelihood dips and raised RMSE (``benchmarks/replay_study.py``); after a
-        kidnapping in the tests it finds the robot again within about 30 updates but keeps
-        injecting and does not stay locked.
+        likelihood dips and raised RMSE (``benchmarks/replay_study.py``). After a
+        kidnapping in a 20 x 20 m synthetic flow field (the tests), 12 of 20 seeds were
+        within 0.5 m again 35 updates later; the others were still searching (at most
+        10 % random particles per update cover that space slowly).
     random_pose
         Sampler of random poses (uniform over the map's free space, say) for recovery and
         global initialisation; required when recovery is on.
@@ -152,6 +153,7 @@ class ParticleFilter:
         self.rng = np.random.default_rng(seed)
         self.particles = np.zeros((self.n_particles, 3))
         self.log_weights = np.zeros(self.n_particles)
+        self._fresh = np.zeros(self.n_particles, dtype=bool)  # injected at the last resampling
         self.w_slow = self.w_fast = 0.0
         self._moved_d = self._moved_a = 0.0
         self._resample_pending = False
@@ -221,9 +223,16 @@ class ParticleFilter:
         ll = np.where(finite, ll, ll[finite].min())
         self._moved_d = self._moved_a = 0.0
         self.n_updates += 1
-        w = _normalised(self.log_weights)
-        # Weighted mean per-observation likelihood (AMCL's w_avg), in log space.
-        per_obs = ll / max(int(n_observations), 1)
+        # Weighted mean per-observation likelihood (AMCL's w_avg), in log space, over the
+        # particles that were not just injected: random particles explain the data badly
+        # by design, and counting them pulls the short-term average below the long-term
+        # one, which asks for more of them, so a filter that had found the robot again
+        # kept injecting and lost it (measured in the kidnapping test).
+        fresh = self._fresh
+        mixed = fresh.shape == ll.shape and fresh.any() and not fresh.all()
+        old = ~fresh if mixed else slice(None)
+        w = _normalised(self.log_weights[old])
+        per_obs = ll[old] / max(int(n_observations), 1)
         log_avg = _logsumexp(per_obs + np.log(np.maximum(w, 1e-300)))
         avg = float(np.exp(np.clip(log_avg, -700.0, 700.0)))
         if self.recovery:
@@ -233,6 +242,7 @@ class ParticleFilter:
             self.w_fast = (
                 avg if self.w_fast == 0 else self.w_fast + self.alpha_fast * (avg - self.w_fast)
             )
+        self._fresh = np.zeros(self.n_particles, dtype=bool)
         self.log_weights = self.log_weights + ll
         self.log_weights -= self.log_weights.max()
         # Resample at the next prediction, not now: the estimate until then comes from
@@ -278,6 +288,7 @@ class ParticleFilter:
         self.particles = particles
         self.n_particles = n
         self.log_weights = np.zeros(n)
+        self._fresh = np.arange(n) >= keep
         self.n_resamples += 1
         self.n_injected += inject
 
