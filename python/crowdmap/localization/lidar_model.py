@@ -80,6 +80,10 @@ class LikelihoodFieldModel:
             if distance is None
             else np.minimum(distance, self.max_distance)
         )
+        # log p per cell, computed once (AMCL precomputes its field likewise): an update is
+        # then a lookup per beam end, with the same values as evaluating p there.
+        self._log_p = self._log_p_of(self.distance)
+        self._log_p_off = float(self._log_p_of(np.array([self.max_distance]))[0])
 
     def log_likelihood(self, poses: ArrayLike, ranges: ArrayLike) -> NDArray[np.float64]:
         """Sum over the used beams of log p, for every pose.
@@ -110,9 +114,13 @@ class LikelihoodFieldModel:
         x = p[:, 0:1] + r * np.cos(heading)
         y = p[:, 1:2] + r * np.sin(heading)
         rows, cols, inside = self.grid.cell_of(np.column_stack((x.ravel(), y.ravel())))
-        d = np.where(inside, self.distance[rows, cols], self.max_distance)
+        log_p = np.where(inside, self._log_p[rows, cols], self._log_p_off)
+        return log_p.reshape(p.shape[0], r.size).sum(axis=1)
+
+    def _log_p_of(self, d: NDArray[np.float64]) -> NDArray[np.float64]:
+        """log p of beam ends at distance `d` (m) from the nearest obstacle."""
         like = self.z_hit * np.exp(-(d**2) / (2 * self.sigma_hit**2)) + self.z_rand / self.max_range
-        return np.log(like).reshape(p.shape[0], r.size).sum(axis=1)
+        return np.log(like)
 
     @property
     def n_beams(self) -> int:
