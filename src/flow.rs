@@ -7,8 +7,12 @@
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
+/// Below this many particle-observations one thread is faster than waking the pool.
+const PARALLEL_MIN: usize = 100_000;
+
 /// A flow map's modes on its grid, flattened row-major: cell (r, c) owns
-/// `angles[(r * cols + c) * k .. + k]` (NaN where absent) and `expected[r * cols + c]`.
+/// `angles[(r * cols + c) * k .. + k]` (NaN where absent) and `scale[r * cols + c]`, the
+/// factor turning pi minus the angle to the nearest mode into the score s.
 pub struct FlowGrid<'a> {
     pub origin: [f64; 2],
     pub resolution: f64,
@@ -16,15 +20,13 @@ pub struct FlowGrid<'a> {
     pub cols: usize,
     pub k: usize,
     pub angles: &'a [f64],
-    pub expected: &'a [f64],
+    pub scale: &'a [f64],
 }
 
-/// How an observation is scored (see the Python model).
+/// How an observation's score s becomes a likelihood (see the Python model).
 #[derive(Clone, Copy)]
 pub struct FlowScore {
-    pub calibrated: bool,
     pub floor: f64,
-    pub gamma: f64,
     pub empty: f64,
 }
 
@@ -56,23 +58,16 @@ fn score(grid: &FlowGrid, s: FlowScore, x: f64, y: f64, theta: f64) -> f64 {
     let cell = fy as usize * grid.cols + fx as usize;
     let modes = &grid.angles[cell * grid.k..(cell + 1) * grid.k];
     let theta = wrap(theta);
-    let mut n = 0usize;
     let mut best = f64::INFINITY;
     for &m in modes {
         if !m.is_nan() {
-            n += 1;
             best = best.min(angle_between(theta, m));
         }
     }
-    if n == 0 {
+    if best == f64::INFINITY {
         return s.empty;
     }
-    let q_hat = (PI - best) / PI;
-    if s.calibrated {
-        q_hat / grid.expected[cell]
-    } else {
-        q_hat / (1.0 + (n as f64 - 1.0) * s.gamma)
-    }
+    (PI - best) * grid.scale[cell]
 }
 
 /// Log-likelihood per particle: sum over observations of log(floor + (1 - floor) s),
@@ -104,7 +99,11 @@ pub fn log_likelihood(
         }
         log_sum + product.ln()
     };
-    poses.par_iter().map(one).collect()
+    if poses.len() * obs.len() < PARALLEL_MIN {
+        poses.iter().map(one).collect()
+    } else {
+        poses.par_iter().map(one).collect()
+    }
 }
 
 #[cfg(test)]
@@ -114,7 +113,7 @@ mod tests {
     #[test]
     fn one_east_cell_scores_by_hand() {
         let angles = [0.0, f64::NAN];
-        let expected = [0.5];
+        let scale = [1.0 / (PI * 0.5)];
         let grid = FlowGrid {
             origin: [0.0, 0.0],
             resolution: 1.0,
@@ -122,12 +121,10 @@ mod tests {
             cols: 1,
             k: 2,
             angles: &angles,
-            expected: &expected,
+            scale: &scale,
         };
         let s = FlowScore {
-            calibrated: true,
             floor: 0.2,
-            gamma: 0.5,
             empty: 0.0,
         };
         let poses = [[0.5, 0.5, 0.0], [0.5, 0.5, PI / 2.0], [5.0, 5.0, 0.0]];

@@ -14,6 +14,7 @@ pub mod elbow;
 pub mod flow;
 pub mod grid8;
 pub mod kmeans;
+pub mod lidar;
 mod planning_bindings;
 
 use elbow::{choose_k, ElbowParams, Selection};
@@ -194,10 +195,7 @@ fn select_k<'py>(
 ///
 /// See `python/crowdmap/_core.pyi` for the contract.
 #[pyfunction]
-#[pyo3(signature = (
-    poses, observations, origin, resolution, mode_angle, expected, calibrated, floor, gamma,
-    empty, log_tiny,
-))]
+#[pyo3(signature = (poses, observations, origin, resolution, mode_angle, scale, floor, empty, log_tiny))]
 #[allow(clippy::too_many_arguments)] // mirrors the Python model's fields one to one
 fn flow_log_likelihood<'py>(
     py: Python<'py>,
@@ -206,17 +204,15 @@ fn flow_log_likelihood<'py>(
     origin: (f64, f64),
     resolution: f64,
     mode_angle: numpy::PyReadonlyArray3<'py, f64>,
-    expected: PyReadonlyArray2<'py, f64>,
-    calibrated: bool,
+    scale: PyReadonlyArray2<'py, f64>,
     floor: f64,
-    gamma: f64,
     empty: f64,
     log_tiny: f64,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let p = poses.as_array();
     let o = observations.as_array();
     let m = mode_angle.as_array();
-    let e = expected.as_array();
+    let e = scale.as_array();
     if p.ncols() != 3 || o.ncols() != 4 {
         return Err(PyValueError::new_err(
             "poses, observations: expected shapes (P, 3) and (M, 4)",
@@ -225,17 +221,12 @@ fn flow_log_likelihood<'py>(
     let (rows, cols, k) = m.dim();
     if e.dim() != (rows, cols) || resolution.is_nan() || resolution <= 0.0 {
         return Err(PyValueError::new_err(
-            "mode_angle, expected, resolution: expected (R, C, K), (R, C) and resolution > 0",
+            "mode_angle, scale, resolution: expected (R, C, K), (R, C) and resolution > 0",
         ));
     }
-    let poses: Vec<[f64; 3]> = p.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    let obs: Vec<[f64; 4]> = o
-        .rows()
-        .into_iter()
-        .map(|r| [r[0], r[1], r[2], r[3]])
-        .collect();
-    let angles: Vec<f64> = m.iter().copied().collect();
-    let expected: Vec<f64> = e.iter().copied().collect();
+    let poses = rows_of::<3>(&p);
+    let obs = rows_of::<4>(&o);
+    let (angles, scale) = (contiguous(&m), contiguous(&e));
     let grid = flow::FlowGrid {
         origin: [origin.0, origin.1],
         resolution,
@@ -243,17 +234,73 @@ fn flow_log_likelihood<'py>(
         cols,
         k,
         angles: &angles,
-        expected: &expected,
+        scale: &scale,
     };
-    let score = flow::FlowScore {
-        calibrated,
-        floor,
-        gamma,
-        empty,
-    };
-    // The computation reads only Rust-owned copies, so the GIL can be released.
-    let out = py.detach(|| flow::log_likelihood(&grid, score, &poses, &obs, log_tiny));
+    let score = flow::FlowScore { floor, empty };
+    // Computed with the GIL held, so no Python code can change the borrowed map meanwhile.
+    let out = flow::log_likelihood(&grid, score, &poses, &obs, log_tiny);
     Ok(out.into_pyarray(py))
+}
+
+/// Lidar likelihood-field log-likelihood of one scan for particle poses.
+///
+/// See `python/crowdmap/_core.pyi` for the contract.
+#[pyfunction]
+#[pyo3(signature = (poses, ranges, angles, origin, resolution, log_p, log_p_off))]
+#[allow(clippy::too_many_arguments)] // mirrors the Python model's fields one to one
+fn lidar_log_likelihood<'py>(
+    py: Python<'py>,
+    poses: PyReadonlyArray2<'py, f64>,
+    ranges: PyReadonlyArray1<'py, f64>,
+    angles: PyReadonlyArray1<'py, f64>,
+    origin: (f64, f64),
+    resolution: f64,
+    log_p: PyReadonlyArray2<'py, f64>,
+    log_p_off: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (p, r, a, table) = (
+        poses.as_array(),
+        ranges.as_array(),
+        angles.as_array(),
+        log_p.as_array(),
+    );
+    if p.ncols() != 3 || r.len() != a.len() || resolution.is_nan() || resolution <= 0.0 {
+        return Err(PyValueError::new_err(
+            "poses, ranges, angles, resolution: expected (P, 3), (B,), (B,) and resolution > 0",
+        ));
+    }
+    let (rows, cols) = table.dim();
+    let log_p = contiguous(&table);
+    let field = lidar::Field {
+        origin: [origin.0, origin.1],
+        resolution,
+        rows,
+        cols,
+        log_p: &log_p,
+        log_p_off,
+    };
+    let (r, a) = (contiguous(&r), contiguous(&a));
+    // Computed with the GIL held, so no Python code can change the borrowed arrays meanwhile.
+    let out = lidar::log_likelihood(&field, &rows_of::<3>(&p), &r, &a);
+    Ok(out.into_pyarray(py))
+}
+
+/// The rows of an (N, W) array as fixed-size arrays.
+fn rows_of<const W: usize>(a: &numpy::ndarray::ArrayView2<'_, f64>) -> Vec<[f64; W]> {
+    a.rows()
+        .into_iter()
+        .map(|r| std::array::from_fn(|i| r[i]))
+        .collect()
+}
+
+/// An array's elements in row-major order: borrowed when already contiguous, else copied.
+fn contiguous<'a, D: numpy::ndarray::Dimension>(
+    a: &'a numpy::ndarray::ArrayView<'_, f64, D>,
+) -> std::borrow::Cow<'a, [f64]> {
+    match a.as_slice() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
+    }
 }
 
 #[pymodule]
@@ -261,6 +308,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kmeans_cells, m)?)?;
     m.add_function(wrap_pyfunction!(select_k, m)?)?;
     m.add_function(wrap_pyfunction!(flow_log_likelihood, m)?)?;
+    m.add_function(wrap_pyfunction!(lidar_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(planning_bindings::astar_moves, m)?)?;
     m.add_function(wrap_pyfunction!(planning_bindings::astar_cells, m)?)?;
     m.add_class::<planning_bindings::DStarLite>()?;

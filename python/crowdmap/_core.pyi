@@ -95,23 +95,41 @@ def flow_log_likelihood(
     origin: tuple[float, float],
     resolution: float,
     mode_angle: NDArray[np.float64],
-    expected: NDArray[np.float64],
-    calibrated: bool,
+    scale: NDArray[np.float64],
     floor: float,
-    gamma: float,
     empty: float,
     log_tiny: float,
 ) -> NDArray[np.float64]:
-    """Flow-matching log-likelihood per particle, shape (P,), in parallel over particles.
+    """Flow-matching log-likelihood per particle, shape (P,), in parallel over particles
+    for large inputs.
 
     ``poses`` (P, 3) world frame; ``observations`` (M, 4) [x, y, l, theta] robot frame;
     the map as ``origin``, ``resolution``, ``mode_angle`` (R, C, K, NaN where absent) and
-    ``expected`` (R, C), each cell's expected q_hat for a random direction (any finite
-    value where the cell is empty). Each observation scores s = q_hat / expected
-    (``calibrated``) or q_hat / (1 + (n - 1) gamma), ``empty`` off the map or in an empty
-    cell, and adds max(log(floor + (1 - floor) s), log_tiny). Cell lookup matches
-    `crowdmap.grid.Grid.cell_of`. The model is documented in
-    `crowdmap.localization.flow_model`.
+    ``scale`` (R, C), the factor turning pi - (angle to the nearest mode) into the score s
+    (1 / (pi expected) for the calibrated score, 1 / (pi (1 + (n - 1) gamma)) for the
+    paper's; any finite value where the cell is empty). Each observation scores s,
+    ``empty`` off the map or in an empty cell, and adds max(log(floor + (1 - floor) s),
+    log_tiny). Cell lookup matches `crowdmap.grid.Grid.cell_of`. The model is documented
+    in `crowdmap.localization.flow_model`.
+    """
+
+def lidar_log_likelihood(
+    poses: NDArray[np.float64],
+    ranges: NDArray[np.float64],
+    angles: NDArray[np.float64],
+    origin: tuple[float, float],
+    resolution: float,
+    log_p: NDArray[np.float64],
+    log_p_off: float,
+) -> NDArray[np.float64]:
+    """Likelihood-field log-likelihood per particle, shape (P,), in parallel over particles
+    for large inputs.
+
+    ``poses`` (P, 3) world frame; ``ranges`` (B,) m and ``angles`` (B,) rad robot frame,
+    the beams used; ``log_p`` (R, C) log p of a beam ending in each cell of the grid at
+    ``origin`` with ``resolution`` (lookup as `crowdmap.grid.Grid.cell_of`), ``log_p_off``
+    off the grid. Sums log p over the beams as numpy does, so the result equals
+    `crowdmap.localization.lidar_model.LikelihoodFieldModel`'s numpy formula bit for bit.
     """
 
 def astar_moves(

@@ -107,6 +107,15 @@ class FlowMatchingModel:
         if not (np.isfinite(self.empty) and self.empty >= 0):
             raise InputError(f"empty: expected a score >= 0, got {empty!r}")
         self._expected = expected_q_hat(flow_map.mode_angle)
+        # The kernel's inputs, made once: the modes, and per cell the factor turning
+        # pi - (angle to the nearest mode) into s (any finite value in empty cells).
+        self._kernel_angles = np.ascontiguousarray(flow_map.mode_angle, dtype=np.float64)
+        if score == "calibrated":
+            norm = np.nan_to_num(self._expected, nan=1.0)
+        else:
+            n = np.sum(~np.isnan(flow_map.mode_angle), axis=-1)
+            norm = 1.0 + (np.maximum(n, 1) - 1.0) * self.gamma
+        self._kernel_scale = np.ascontiguousarray(1.0 / (np.pi * norm))
 
     def log_likelihood(self, poses: ArrayLike, observations: ArrayLike) -> NDArray[np.float64]:
         """Sum over observations of log p(observation | pose), for every pose.
@@ -136,11 +145,9 @@ class FlowMatchingModel:
             obs,
             grid.origin,
             grid.resolution,
-            self.flow_map.mode_angle,
-            np.nan_to_num(self._expected, nan=1.0),
-            self.score == "calibrated",
+            self._kernel_angles,
+            self._kernel_scale,
             self.floor,
-            self.gamma,
             self.empty,
             _LOG_TINY,
         )

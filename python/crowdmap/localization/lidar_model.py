@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from crowdmap import _core
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.grid import Grid
@@ -82,7 +83,7 @@ class LikelihoodFieldModel:
         )
         # log p per cell, computed once (AMCL precomputes its field likewise): an update is
         # then a lookup per beam end, with the same values as evaluating p there.
-        self._log_p = self._log_p_of(self.distance)
+        self._log_p = np.ascontiguousarray(self._log_p_of(self.distance))
         self._log_p_off = float(self._log_p_of(np.array([self.max_distance]))[0])
 
     def log_likelihood(self, poses: ArrayLike, ranges: ArrayLike) -> NDArray[np.float64]:
@@ -110,12 +111,13 @@ class LikelihoodFieldModel:
         r, a = r[use], self.beam_angles[use]
         if r.size == 0:
             return np.zeros(p.shape[0])
-        heading = p[:, 2:3] + a[None, :]
-        x = p[:, 0:1] + r * np.cos(heading)
-        y = p[:, 1:2] + r * np.sin(heading)
-        rows, cols, inside = self.grid.cell_of(np.column_stack((x.ravel(), y.ravel())))
-        log_p = np.where(inside, self._log_p[rows, cols], self._log_p_off)
-        return log_p.reshape(p.shape[0], r.size).sum(axis=1)
+        # One pass over particles x beams in the Rust core, with numpy's operations in
+        # numpy's order (the same bits): numpy took 350 ms for 100,000 particles x 60
+        # beams, over the 100 ms target (benchmarks/localizer_update.py).
+        g = self.grid
+        return _core.lidar_log_likelihood(
+            p, r, a, g.origin, g.resolution, self._log_p, self._log_p_off
+        )
 
     def _log_p_of(self, d: NDArray[np.float64]) -> NDArray[np.float64]:
         """log p of beam ends at distance `d` (m) from the nearest obstacle."""
