@@ -210,6 +210,70 @@ def test_degenerate_likelihoods_never_give_nan():
     assert np.all(np.isfinite(pf.estimate().pose))
 
 
+def test_rejected_measurements_are_counted_in_the_diagnostics():
+    pf = ParticleFilter(100, update_min_d=0.0, seed=0)
+    pf.initialize([0.0, 0.0, 0.0])
+    pf.predict([0, 0, 0], [0.1, 0, 0])
+    pf.update(np.full(100, -np.inf))
+    pf.predict([0.1, 0, 0], [0.2, 0, 0])
+    d = pf.diagnostics()
+    assert (d.n_updates, d.n_rejected, d.n_predictions, d.predictions_since_update) == (0, 1, 2, 2)
+    assert np.isnan(d.off_map) and d.effective_sample_size == pytest.approx(100)
+
+
+def test_a_map_that_does_not_cover_the_robot_gives_neutral_finite_weights():
+    model = FlowMatchingModel(field_map())  # 20 x 20 m; the robot is at (40, 40)
+    pf = ParticleFilter(200, alpha=(0.05,) * 4, seed=1)
+    pf.initialize([40.0, 40.0, 0.0], std=(0.5, 0.5, 0.1))
+    obs = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 2.0, 1.0, 1.0]])
+    ll = model.log_likelihood(pf.particles, obs)
+    assert np.all(np.isfinite(ll)) and np.ptp(ll) == 0.0  # "empty" everywhere: no preference
+    pf.predict([0, 0, 0], [0.5, 0, 0])
+    pf.update(ll, len(obs))
+    d = pf.diagnostics(extent=(0.0, 0.0, FIELD, FIELD))
+    assert (
+        np.all(np.isfinite(pf.estimate().pose))
+        and d.off_map == pytest.approx(1.0)
+        and d.n_updates == 1
+    )
+
+
+def test_a_run_without_odometry_still_localizes_a_robot_standing_still():
+    # constant odometry: no motion, so updates must be asked for at every step
+    model, rng = FlowMatchingModel(field_map()), np.random.default_rng(5)
+    pf = ParticleFilter(1000, alpha=(0.05,) * 4, update_min_d=0.0, seed=2)
+    truth = np.array([10.0, 10.0, 0.5])
+    pf.initialize(truth + np.array([1.0, -1.0, 0.1]), std=(1.0, 1.0, 0.2))
+    still = np.zeros(3)
+    for _ in range(15):
+        pf.predict(still, still)
+        obs = crowd_around(truth, rng)
+        pf.update(model.log_likelihood(pf.particles, obs), len(obs))
+    # Measured: 0.06 m.
+    assert np.hypot(*(pf.estimate().pose[:2] - truth[:2])) < 0.4
+    assert pf.diagnostics().n_updates == 15
+
+
+def test_nobody_in_view_for_a_while_spreads_the_particles_then_they_converge_again():
+    model, rng = FlowMatchingModel(field_map()), np.random.default_rng(7)
+    pf = ParticleFilter(1000, alpha=(0.05,) * 4, seed=3)
+    pose = odom = np.array([3.0, 3.0, 0.7])
+    pf.initialize(pose, std=(0.1, 0.1, 0.05))
+    spread, errors = [], []
+    for k in range(75):
+        step = np.array([0.2 * np.cos(pose[2]), 0.2 * np.sin(pose[2]), 0.0])
+        pf.predict(odom, odom + step)
+        pose, odom = pose + step, odom + step
+        if not 20 <= k < 50:  # 30 steps (6 m) without anyone in view
+            obs = crowd_around(pose, rng)
+            pf.update(model.log_likelihood(pf.particles, obs), len(obs))
+        spread.append(pf.diagnostics().position_spread)
+        errors.append(float(np.hypot(*(pf.estimate().pose[:2] - pose[:2]))))
+    assert spread[49] > 2 * spread[19]  # dead reckoning only: the cloud widens
+    assert pf.diagnostics().predictions_since_update == 0
+    assert np.all(np.isfinite(errors)) and max(errors[60:]) < 0.3
+
+
 def test_filter_arguments_name_the_parameter():
     for kwargs, name in [
         ({"n_particles": 0}, "n_particles"),

@@ -23,6 +23,7 @@ different numbers of people, and a kidnapped robot shows up within a few updates
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,6 +37,49 @@ from crowdmap.localization.motion import decompose, sample_motion
 
 #: Draws n random poses, shape (n, 3), for global initialisation and recovery.
 PoseSampler = Callable[[int, np.random.Generator], NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """How the filter is doing (`ParticleFilter.diagnostics`).
+
+    Attributes
+    ----------
+    n_particles
+        Current particle count.
+    effective_sample_size
+        1 / sum(w^2) of the normalised weights.
+    position_spread
+        Root of the trace of the position covariance, m: grows while no measurement
+        comes in, shrinks as the particles agree.
+    n_predictions, n_updates, n_rejected
+        Motion updates; measurement updates applied; measurements ignored because no
+        particle had a finite likelihood (the weights were left as they were).
+    predictions_since_update
+        Motion updates since the last applied measurement update (long runs mean no
+        measurement, no motion, or only rejected ones).
+    n_resamples, n_injected
+        Resamplings and random particles injected by recovery so far.
+    w_fast, w_slow
+        Recovery's short- and long-term likelihood averages (0 until the first update
+        with recovery on); w_fast / w_slow well below 1 means the robot looks lost.
+    off_map
+        Share of particles (by weight) outside the extent given to `diagnostics`
+        (NaN without one).
+    """
+
+    n_particles: int
+    effective_sample_size: float
+    position_spread: float
+    n_predictions: int
+    n_updates: int
+    n_rejected: int
+    predictions_since_update: int
+    n_resamples: int
+    n_injected: int
+    w_fast: float
+    w_slow: float
+    off_map: float
 
 
 @dataclass(frozen=True)
@@ -158,6 +202,7 @@ class ParticleFilter:
         self._moved_d = self._moved_a = 0.0
         self._resample_pending = False
         self.n_updates = self.n_resamples = self.n_injected = 0
+        self.n_predictions = self.n_rejected = self.predictions_since_update = 0
 
     # ------------------------------------------------------------- initialise
 
@@ -190,6 +235,8 @@ class ParticleFilter:
         self.particles = sample_motion(self.particles, odom_prev, odom_now, self.alpha, self.rng)
         rot1, trans, rot2 = decompose(odom_prev, odom_now)
         self._moved_d += float(trans)
+        self.n_predictions += 1
+        self.predictions_since_update += 1
         self._moved_a += abs(float(wrap_angle(rot1 + rot2)))
 
     @property
@@ -219,10 +266,12 @@ class ParticleFilter:
             )
         finite = np.isfinite(ll)
         if not finite.any():
+            self.n_rejected += 1
             return
         ll = np.where(finite, ll, ll[finite].min())
         self._moved_d = self._moved_a = 0.0
         self.n_updates += 1
+        self.predictions_since_update = 0
         # Weighted mean per-observation likelihood (AMCL's w_avg), in log space, over the
         # particles that were not just injected: random particles explain the data badly
         # by design, and counting them pulls the short-term average below the long-term
@@ -319,6 +368,31 @@ class ParticleFilter:
         return index[:n]
 
     # --------------------------------------------------------------- estimate
+
+    def diagnostics(self, extent: tuple[float, float, float, float] | None = None) -> Diagnostics:
+        """Counters and health of the filter (see `Diagnostics`); `extent`
+        (xmin, ymin, xmax, ymax) m, say the map's, gives the share of particles off it."""
+        w = self.weights
+        est = self.estimate()
+        off = math.nan
+        if extent is not None:
+            x0, y0, x1, y1 = extent
+            x, y = self.particles[:, 0], self.particles[:, 1]
+            off = float(w[(x < x0) | (x > x1) | (y < y0) | (y > y1)].sum())
+        return Diagnostics(
+            n_particles=self.n_particles,
+            effective_sample_size=self.effective_sample_size,
+            position_spread=float(np.sqrt(max(np.trace(est.covariance[:2, :2]), 0.0))),
+            n_predictions=self.n_predictions,
+            n_updates=self.n_updates,
+            n_rejected=self.n_rejected,
+            predictions_since_update=self.predictions_since_update,
+            n_resamples=self.n_resamples,
+            n_injected=self.n_injected,
+            w_fast=self.w_fast,
+            w_slow=self.w_slow,
+            off_map=off,
+        )
 
     def estimate(self) -> Estimate:
         """Weighted mean pose (circular mean heading) and covariance."""
