@@ -13,7 +13,7 @@ from crowdmap.experiments.replay import replay_localize
 from crowdmap.geometry import angle_difference, world_to_robot, wrap_angle
 from crowdmap.localization.flow_model import FlowMatchingModel, expected_q_hat
 from crowdmap.localization.motion import compose, decompose, sample_motion
-from crowdmap.localization.particle_filter import ParticleFilter
+from crowdmap.localization.particle_filter import ParticleFilter, free_cell_sampler
 
 NAN = np.nan
 
@@ -178,6 +178,21 @@ def test_converges_from_a_wrong_initial_pose():
     errors = drive(pf, 20)
     # Measured: 0.16 m after the first update, 0.11 m after eight.
     assert max(errors[2:]) < 0.3
+
+
+def test_global_localization_over_the_free_cells():
+    free = np.ones((FIELD, FIELD), dtype=bool)
+    free[:, 15:] = False  # nobody ever walked there: no particle is drawn there
+    sampler = free_cell_sampler(Grid((0, 0), 1.0, (FIELD, FIELD)), free)
+    drawn = sampler(10_000, np.random.default_rng(0))
+    assert drawn[:, 0].max() < 15.0 and drawn[:, 0].min() >= 0.0 and drawn[:, 1].max() < FIELD
+    for seed in (1, 2, 3):
+        pf = ParticleFilter(5000, alpha=(0.05,) * 4, random_pose=sampler, seed=seed)
+        pf.initialize_global()
+        # Measured: 0.03 to 0.05 m after 30 updates.
+        assert drive(pf, 30)[-1] < 0.3
+    with pytest.raises(InputError, match="free: expected shape"):
+        free_cell_sampler(Grid((0, 0), 1.0, (FIELD, FIELD)), free[:3])
 
 
 def test_kidnapped_robot_is_found_again_and_kept_only_with_recovery():

@@ -22,7 +22,7 @@ from crowdmap.flowmap import FlowMap
 from crowdmap.geometry import world_to_robot, wrap_angle
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.motion import sample_motion
-from crowdmap.localization.particle_filter import ParticleFilter
+from crowdmap.localization.particle_filter import ParticleFilter, free_cell_sampler
 from crowdmap.metrics import trajectory_errors
 from crowdmap.tracks import Tracks
 
@@ -121,13 +121,12 @@ def replay_localize(
         )[0]
 
     model = FlowMatchingModel(flow_map, score=cfg.score, floor=cfg.floor, empty=cfg.empty)
-    walkable = np.argwhere(flow_map.cell_count > 0)
     pf = ParticleFilter(
         cfg.n_particles,
         cfg.filter_alpha,
         recovery_alpha_slow=cfg.recovery[0],
         recovery_alpha_fast=cfg.recovery[1],
-        random_pose=_sampler(flow_map, walkable),
+        random_pose=free_cell_sampler(flow_map.grid, flow_map.cell_count > 0),
         seed=seed,
     )
     pf.initialize(truth[0], cfg.init_std)
@@ -156,16 +155,3 @@ def _headings(xy: NDArray[np.float64]) -> NDArray[np.float64]:
         if not moving[i]:
             heading[i] = heading[i - 1]
     return wrap_angle(heading)
-
-
-def _sampler(flow_map: FlowMap, cells: NDArray[np.int64]):
-    """Uniform random poses over the cells where people were seen."""
-    grid = flow_map.grid
-
-    def sample(n: int, rng: np.random.Generator) -> NDArray[np.float64]:
-        pick = cells[rng.integers(len(cells), size=n)]
-        x = grid.origin[0] + (pick[:, 1] + rng.uniform(size=n)) * grid.resolution
-        y = grid.origin[1] + (pick[:, 0] + rng.uniform(size=n)) * grid.resolution
-        return np.column_stack((x, y, rng.uniform(-np.pi, np.pi, n)))
-
-    return sample

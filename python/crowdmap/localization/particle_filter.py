@@ -33,10 +33,30 @@ from numpy.typing import ArrayLike, NDArray
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
 from crowdmap.geometry import wrap_angle
+from crowdmap.grid import Grid
 from crowdmap.localization.motion import decompose, sample_motion
 
 #: Draws n random poses, shape (n, 3), for global initialisation and recovery.
 PoseSampler = Callable[[int, np.random.Generator], NDArray[np.float64]]
+
+
+def free_cell_sampler(grid: Grid, free: ArrayLike) -> PoseSampler:
+    """A `PoseSampler` uniform over the cells of `grid` where `free` (bool, grid.shape) is
+    True (a map's free or walkable cells), with a uniform heading in [-pi, pi)."""
+    mask = np.asarray(free, dtype=bool)
+    if mask.shape != grid.shape:
+        raise InputError(f"free: expected shape {grid.shape} to match the grid, got {mask.shape}")
+    cells = np.argwhere(mask)
+    if not len(cells):
+        raise InputError("free: no free cell to draw poses from")
+
+    def sample(n: int, rng: np.random.Generator) -> NDArray[np.float64]:
+        pick = cells[rng.integers(len(cells), size=n)]
+        x = grid.origin[0] + (pick[:, 1] + rng.uniform(size=n)) * grid.resolution
+        y = grid.origin[1] + (pick[:, 0] + rng.uniform(size=n)) * grid.resolution
+        return np.column_stack((x, y, rng.uniform(-np.pi, np.pi, n)))
+
+    return sample
 
 
 @dataclass(frozen=True)
