@@ -218,7 +218,8 @@ class CrowdEpisode:
         if v.shape != (2,):
             raise InputError(f"velocity: expected (vx, vy), got shape {v.shape}")
         engine = self._engine
-        positions, velocities, pose = self._states  # nothing moved since the last reading
+        # the last reading: the engine's recorded states change only when it steps
+        positions, velocities, pose = self._states
         targets, respawned, spots = self._crowd.targets(positions, velocities, self.dt)
         engine.teleport(respawned, spots)
         engine.set_targets(targets)

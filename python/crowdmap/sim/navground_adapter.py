@@ -22,6 +22,7 @@ Facts about navground 0.7 this adapter relies on (each was checked by experiment
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -177,6 +178,8 @@ class Engine:
         self.lidar_angles = -math.pi + 2 * math.pi * np.arange(n) / n
         self._targets = np.full((len(self._peds), 2), np.nan)
         self._steps = 0
+        #: Wall time spent inside navground's world update so far, s (for profiling).
+        self.physics_seconds = 0.0
         self._start_recording()
 
     def _start_recording(self) -> None:
@@ -234,7 +237,9 @@ class Engine:
     def step(self) -> list[str]:
         """Advance one step. Returns what the robot collided with (``"pedestrian"``,
         ``"wall"``, ``"obstacle"``), one entry per contact during the step."""
+        start = time.perf_counter()
         self.world.update(self.config.dt)
+        self.physics_seconds += time.perf_counter() - start
         self._steps += 1
         self._recorded += 1
         if self._recorded >= _RECORD_SPAN:
