@@ -4,11 +4,7 @@
 //! docstring defines the model); this loop over particles x observations x modes is what
 //! numpy could only express with (P, M, K) temporaries.
 
-use rayon::prelude::*;
 use std::f64::consts::PI;
-
-/// Below this many particle-observations one thread is faster than waking the pool.
-const PARALLEL_MIN: usize = 100_000;
 
 /// A flow map's modes on its grid, flattened row-major: cell (r, c) owns
 /// `angles[(r * cols + c) * k .. + k]` (NaN where absent) and `scale[r * cols + c]`, the
@@ -99,11 +95,7 @@ pub fn log_likelihood(
         }
         log_sum + product.ln()
     };
-    if poses.len() * obs.len() < PARALLEL_MIN {
-        poses.iter().map(one).collect()
-    } else {
-        poses.par_iter().map(one).collect()
-    }
+    crate::par::map_items(poses, obs.len(), one)
 }
 
 #[cfg(test)]

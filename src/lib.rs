@@ -15,6 +15,7 @@ pub mod flow;
 pub mod grid8;
 pub mod kmeans;
 pub mod lidar;
+mod par;
 mod planning_bindings;
 
 use elbow::{choose_k, ElbowParams, Selection};

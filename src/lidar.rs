@@ -8,11 +8,6 @@
 //! time); it differs from cos(theta + a) by an ulp or so, so a beam end within about
 //! 1e-15 m of a cell edge may fall in the neighbouring cell.
 
-use rayon::prelude::*;
-
-/// Below this many particle-beams one thread is faster than waking the pool.
-const PARALLEL_MIN: usize = 100_000;
-
 /// A per-cell log p table, row-major `rows x cols`, and log p off the grid.
 pub struct Field<'a> {
     pub origin: [f64; 2],
@@ -85,11 +80,7 @@ pub fn log_likelihood(
         }
         numpy_sum(&terms)
     };
-    if poses.len() * ranges.len() < PARALLEL_MIN {
-        poses.iter().map(one).collect()
-    } else {
-        poses.par_iter().map(one).collect()
-    }
+    crate::par::map_items(poses, ranges.len(), one)
 }
 
 #[cfg(test)]

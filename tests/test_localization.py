@@ -362,6 +362,35 @@ def test_lidar_model_prefers_the_true_pose_on_an_empty_scene():
     assert int(np.argmax(ll)) == 0 and ll[0] > ll[1] + 2.0
 
 
+def test_lidar_kernel_equals_the_numpy_formula():
+    from crowdmap.localization.lidar_model import LikelihoodFieldModel
+    from crowdmap.sim.occupancy import occupancy_grid
+    from crowdmap.sim.scene import load_scene
+
+    grid, occupied = occupancy_grid(load_scene("canteen"))
+    angles = -np.pi + 2 * np.pi * np.arange(360) / 360
+    model = LikelihoodFieldModel(grid, occupied, angles)
+    rng = np.random.default_rng(4)
+    poses = rng.uniform([-5, -5, -4], [105, 30, 4], (3000, 3))  # some off the map
+    scan = rng.uniform(0.2, 10.5, 360)  # some at or beyond the maximum range
+    r = scan[model.beams]
+    use = r < model.max_range - 1e-6
+    r, a = r[use], model.beam_angles[use]
+    heading = poses[:, 2:3] + a
+    x = poses[:, 0:1] + r * np.cos(heading)
+    y = poses[:, 1:2] + r * np.sin(heading)
+    rows, cols, inside = grid.cell_of(np.column_stack((x.ravel(), y.ravel())))
+    d = np.where(inside, model.distance[rows, cols], model.max_distance)
+    like = model.z_hit * np.exp(-(d**2) / (2 * model.sigma_hit**2)) + model.z_rand / model.max_range
+    expect = np.log(like).reshape(len(poses), -1).sum(axis=1)
+    got = model.log_likelihood(poses, scan)
+    # The kernel's angle-sum identity may move a beam end across a cell edge by ~1e-15 m;
+    # measured: all 3,000 equal bit for bit.
+    assert np.mean(got == expect) > 0.99 and np.allclose(got, expect, rtol=0, atol=1e-9)
+    with pytest.raises(InputError, match=r"ranges: expected the full scan of shape \(360,\)"):
+        model.log_likelihood(poses, scan[:10])
+
+
 def test_short_localization_run_gives_finite_errors_and_crowd_beats_odometry():
     from crowdmap.experiments.localization import (
         METHODS,
