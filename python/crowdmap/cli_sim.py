@@ -227,7 +227,8 @@ def localization_command(
             )
     summary = summarize(runs)
     out.mkdir(parents=True, exist_ok=True)
-    figures = save_figures(runs, out, f"{scene.name}, {seeds} seeds")
+    seeds_text = f"{seeds} seed{'s' if seeds > 1 else ''}"
+    figures = save_figures(runs, out, f"{scene.name}, {seeds_text}")
     result = {
         "scene": scene.name,
         "seeds": list(range(seed, seed + seeds)),
@@ -239,7 +240,7 @@ def localization_command(
     if as_json:
         typer.echo(json.dumps(summary))
         return
-    typer.echo(f"{scene.name}, {seeds} seeds x {duration:g} s: MSE (m²) mean ± std")
+    typer.echo(f"{scene.name}, {seeds_text} x {duration:g} s: MSE (m²) mean ± std")
     for method in METHODS:
         m = summary[method]
         paper = PAPER_MSE.get(scene.name, {}).get(method)

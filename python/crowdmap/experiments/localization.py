@@ -179,7 +179,9 @@ def save_figures(runs: list[LocalizationRun], out_dir: Path, title: str) -> list
         err = np.array([r.position_error(method) for r in runs])
         ax.plot(runs[0].time, err.mean(axis=0), color=colours[method], label=method)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel(f"position error (m), mean of {len(runs)} seeds")
+    ax.set_ylabel(
+        "position error (m)" if len(runs) == 1 else f"position error (m), mean of {len(runs)} seeds"
+    )
     ax.set_yscale("log")
     ax.legend(fontsize=8)
     ax.set_title(f"{title}: localization error")
