@@ -4,9 +4,10 @@
 //! Python docstring defines the model): beam end = pose + r (cos, sin)(theta + a), cell
 //! lookup as `crowdmap.grid.cell_indices`, and numpy's pairwise sum over beams. The beam
 //! direction comes from the angle-sum identity with one sin_cos per particle and per beam
-//! instead of per particle-beam (libm's sin and cos took 40 ns a pair here, 85 % of the
-//! time); it differs from cos(theta + a) by an ulp or so, so a beam end within about
-//! 1e-15 m of a cell edge may fall in the neighbouring cell.
+//! instead of per particle-beam (libm's sin and cos per particle-beam were half the time:
+//! 100,000 particles x 60 beams took 118 ms on 2 threads with them, 63 ms without); it
+//! differs from cos(theta + a) by an ulp or so, so a beam end within about 1e-15 m of a
+//! cell edge may fall in the neighbouring cell.
 
 /// A per-cell log p table, row-major `rows x cols`, and log p off the grid.
 pub struct Field<'a> {
@@ -70,7 +71,7 @@ pub fn log_likelihood(
             let fx = (x - field.origin[0]) / field.resolution + 1e-9;
             let fy = (y - field.origin[1]) / field.resolution + 1e-9;
             // floor(f) is in [0, n) exactly when f is, and for f >= 0 the cast below is
-            // floor (without the libm call that floor() is on baseline x86-64)
+            // floor, without the libm call floor() is on baseline x86-64 (63 -> 45 ms)
             let inside = fx >= 0.0 && fy >= 0.0 && fx < field.cols as f64 && fy < field.rows as f64;
             terms.push(if inside {
                 field.log_p[fy as usize * field.cols + fx as usize]

@@ -111,9 +111,9 @@ class LikelihoodFieldModel:
         r, a = r[use], self.beam_angles[use]
         if r.size == 0:
             return np.zeros(p.shape[0])
-        # One pass over particles x beams in the Rust core, with numpy's operations in
-        # numpy's order (the same bits): numpy took 350 ms for 100,000 particles x 60
-        # beams, over the 100 ms target (benchmarks/localizer_update.py).
+        # One pass over particles x beams in the Rust core (src/lidar.rs; equal to the
+        # numpy formula in the tests): numpy took 350 ms for 100,000 particles x 60 beams,
+        # over the 100 ms target (benchmarks/localizer_update.py).
         g = self.grid
         return _core.lidar_log_likelihood(
             p, r, a, g.origin, g.resolution, self._log_p, self._log_p_off
