@@ -276,11 +276,15 @@ class Costmap:
 
     def _cached(self, name: str, compute: Callable[[], NDArray]) -> NDArray:
         """`compute()` cached under `name` while the layers and params stay the same."""
-        key = (id(self.blocked), id(self.mode_vectors), id(self.observed), self.params)
+        layers = (self.blocked, self.mode_vectors, self.observed)
         cache = self.__dict__.setdefault("_cache", {})
-        if cache.get("key") != key:
+        # the cache holds the layers it was computed from, so their ids cannot be reused
+        same = "layers" in cache and all(
+            a is b for a, b in zip(cache["layers"], layers, strict=True)
+        )
+        if not (same and cache["params"] == self.params):
             cache.clear()
-            cache["key"] = key
+            cache["layers"], cache["params"] = layers, self.params
         if name not in cache:
             cache[name] = compute()
         return cache[name]
