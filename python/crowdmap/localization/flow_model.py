@@ -106,12 +106,11 @@ class FlowMatchingModel:
         self.empty = float(empty)
         if not (np.isfinite(self.empty) and self.empty >= 0):
             raise InputError(f"empty: expected a score >= 0, got {empty!r}")
-        self._expected = expected_q_hat(flow_map.mode_angle)
         # The kernel's inputs, made once: the modes, and per cell the factor turning
         # pi - (angle to the nearest mode) into s (any finite value in empty cells).
         self._kernel_angles = np.ascontiguousarray(flow_map.mode_angle, dtype=np.float64)
         if score == "calibrated":
-            norm = np.nan_to_num(self._expected, nan=1.0)
+            norm = np.nan_to_num(expected_q_hat(flow_map.mode_angle), nan=1.0)
         else:
             n = np.sum(~np.isnan(flow_map.mode_angle), axis=-1)
             norm = 1.0 + (np.maximum(n, 1) - 1.0) * self.gamma
