@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from _cli import crowdmap
+from crowdmap.errors import InputError
 from crowdmap.experiments.navigation import (
+    LostRobot,
     NavigationConfig,
+    _LostState,
+    position_std,
     run_experiment,
     run_navigation,
     summarize,
@@ -65,8 +71,71 @@ def test_short_run_reaches_the_goal_around_an_obstacle(planner: str) -> None:
     assert run.metrics["path_length"] > 15.0  # it went around the box, not through it
     assert np.all(np.hypot(run.truth[:, 0] - 10, run.truth[:, 1] - 5) > 1.5)
     assert run.time < 60.0
-    if planner == "crowdplanner":
-        assert run.metrics["replans"] >= 1
+    if planner == "astar-shortest":
+        assert run.metrics["replans"] == 0  # an A* planner never hands over a new path
+    assert run.metrics["stops"] == 0 and run.metrics["stopped_time"] == 0
+
+
+def test_a_robot_that_does_not_move_ends_stuck() -> None:
+    scene = parse_scene(EMPTY, "empty.yaml")
+    cfg = replace(FAST, stuck_time=2.0, stuck_distance=50.0)  # nobody covers 50 m in 2 s
+    run = run_navigation(
+        scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, cfg
+    )
+    assert run.reason == "stuck" and not run.success
+    assert run.time == pytest.approx(2.0)
+    assert summarize([run.record()])["ground-truth/astar-shortest"]["stuck"] == 1
+
+
+def test_lost_robot_slows_stops_and_drives_on() -> None:
+    policy = _LostState(LostRobot(slow_std=0.5, stop_std=1.0, slow_speed=0.4, max_wait=2.0))
+    assert policy.speed_factor(0.1, 0.0) == 1.0
+    assert policy.speed_factor(0.7, 0.1) == 0.4
+    assert policy.speed_factor(1.5, 0.2) == 0.0  # stops
+    assert policy.speed_factor(0.8, 0.3) == 0.0  # still above slow_std: keeps standing
+    assert policy.speed_factor(0.3, 0.4) == 1.0  # re-converged: drives on
+    assert policy.speed_factor(1.5, 0.5) == 0.0  # lost again
+    assert policy.speed_factor(1.5, 2.6) == 0.4  # waited max_wait: drives on slowly
+    assert policy.speed_factor(1.5, 4.0) == 0.4  # and may not stop again for max_wait
+    assert policy.speed_factor(1.5, 4.7) == 0.0
+    assert policy.stops == 3
+    with pytest.raises(InputError, match=r"lost\.slow_std"):
+        LostRobot(slow_std=2.0, stop_std=1.0)
+
+
+def test_position_std() -> None:
+    assert position_std(np.diag([4.0, 1.0, 0.1])) == pytest.approx(2.0)
+    assert position_std(np.full((3, 3), np.nan)) == 0.0  # a reference without covariance
+    assert position_std(np.diag([np.inf, 1.0, 1.0])) == math.inf
+
+
+def test_unsure_localizer_stops_the_robot_to_relocalize() -> None:
+    scene = parse_scene(EMPTY, "empty.yaml")
+    # the crowd localizer on a map without flow learns nothing; its cloud spreads, and
+    # with these thresholds any spread stops the robot
+    lost = LostRobot(slow_std=1e-3, stop_std=1e-3, max_wait=1.0)
+    cfg = replace(FAST, lost=lost)
+    run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, cfg)
+    assert run.metrics["stops"] >= 1 and run.metrics["stopped_time"] >= 1.0
+    s = summarize([run.record()])["crowd/astar-shortest"]
+    assert s["runs_with_stops"] == 1 and s["stops_mean"] == run.metrics["stops"]
+
+
+def test_a_localizer_reporting_nan_ends_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    import crowdmap.experiments.navigation as nav
+
+    real = nav.make_localizer
+
+    def broken(*args: object, **kwargs: object) -> object:
+        loc = real(*args, **kwargs)
+        loc.filter.particles[:] = np.nan  # type: ignore[union-attr]
+        return loc
+
+    monkeypatch.setattr(nav, "make_localizer", broken)
+    scene = parse_scene(EMPTY, "empty.yaml")
+    run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, FAST)
+    assert run.reason == "localizer failed" and not run.success
+    assert summarize([run.record()])["crowd/astar-shortest"]["localizer_failed"] == 1
 
 
 def test_unreachable_goal_fails_cleanly() -> None:

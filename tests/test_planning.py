@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from crowdmap.errors import InputError
@@ -17,6 +19,8 @@ from crowdmap.planning import (
     read_ros_map,
 )
 from crowdmap.planning.costmap import OFFSETS
+from crowdmap.planning.planners import CrowdPlanner
+from crowdmap.planning.search import shortest_path
 
 EAST, NORTH, WEST, SOUTH, NE = (
     4,
@@ -125,26 +129,72 @@ def test_crowdplanner_repairs_from_the_live_layer() -> None:
     # observations [x, y, l, theta]: 1 m walked in the 1 s window, heading west
     people = np.column_stack((xs, np.full_like(xs, 3.0), np.ones_like(xs), np.full_like(xs, np.pi)))
     live = LiveFlow.from_observations(grid, people)
-    again = planner.replan((1.0, 3.0), live)
+    again = planner.update((1.0, 3.0), live)
     assert again is not None and again.found
     on_line = np.abs(again.xy[:, 1] - 3.25) < 0.3
     assert np.mean(on_line[(again.xy[:, 0] > 4) & (again.xy[:, 0] < 19)]) < 0.2
+    social = make_planner("astar-social", cm)
+    assert social.update((1.0, 3.0), live) is None  # the A* planners keep their path
+    blended = Costmap.build(grid, flow_map=_flow_map(grid, np.zeros((12, 80))))
     assert again.cost == pytest.approx(
-        make_planner("astar-social", cm).plan((1.0, 3.0), (39.0, 3.0)).cost
+        shortest_path(blended.move_costs(live=live), (6, 2), (6, 78), blended.h_scale)[1]
     )
+    # nothing new: the repaired path is the same, so the current one is kept
+    assert planner.update((1.0, 3.0), live) is None
+
+
+def test_crowdplanner_keeps_its_path_unless_a_new_one_is_cheaper_by_the_margin() -> None:
+    grid = Grid((0, 0), 0.5, (12, 80))
+    cm = Costmap.build(grid, flow_map=_flow_map(grid, np.zeros((12, 80))))
+    xs = np.arange(3.0, 20.0, 0.25)
+    against = np.column_stack(
+        (xs, np.full_like(xs, 3.0), np.ones_like(xs), np.full_like(xs, np.pi))
+    )
+    # one person-second per cell of people walking against the flow on the line: a small
+    # change; with a 90 % margin nothing is replaced, with none the repair is taken
+    live = LiveFlow.from_observations(grid, against, weights=np.full(len(xs), 0.5))
+    sticky = CrowdPlanner(cm, replan_margin=0.9)
+    eager = CrowdPlanner(cm, replan_margin=0.0)
+    for planner in (sticky, eager):
+        planner.plan((1.0, 3.0), (39.0, 3.0))
+    assert sticky.update((1.0, 3.0), live) is None
+    taken = eager.update((1.0, 3.0), live)
+    assert taken is not None and taken.found
+    with pytest.raises(InputError, match="replan_margin"):
+        CrowdPlanner(cm, replan_margin=1.0)
+    with pytest.raises(InputError, match="plan\\(start, goal\\) first"):
+        CrowdPlanner(cm).update((1.0, 3.0))
 
 
 def test_live_flow_opposite_walkers_cancel_resistance_not_lubrication() -> None:
     grid = Grid((0, 0), 1.0, (3, 3))
-    cm = Costmap.build(grid)
-    cm.live = LiveFlow.from_observations(grid, [[1.5, 1.5, 1.0, 0.0], [1.5, 1.5, 1.0, np.pi]])
-    c = cm.move_costs()[1, 1]
+    # a tiny prior: the live layer alone decides
+    cm = Costmap.build(grid, params=CostParams(live_prior=1e-9))
+    live = LiveFlow.from_observations(grid, [[1.5, 1.5, 1.0, 0.0], [1.5, 1.5, 1.0, np.pi]])
+    c = cm.move_costs(live=live)[1, 1]
     assert c[EAST] == pytest.approx(1.0) and c[WEST] == pytest.approx(1.0)
     assert c[NORTH] == pytest.approx(1.5)
     # one walker heading north: going north is cheap, south dear; standing people are no flow
-    cm.live = LiveFlow.from_observations(grid, [[1.5, 1.5, 1.2, np.pi / 2], [1.5, 1.5, 0.1, 0]])
-    c = cm.move_costs()[1, 1]
+    live = LiveFlow.from_observations(grid, [[1.5, 1.5, 1.2, np.pi / 2], [1.5, 1.5, 0.1, 0]])
+    c = cm.move_costs(live=live)[1, 1]
     assert c[NORTH] == pytest.approx(1.0 - 0.5) and c[SOUTH] == pytest.approx(1.0 + 0.5)
+    assert live.weight[1, 1] == pytest.approx(2.0)
+
+
+def test_live_layer_blends_with_the_map_by_person_seconds() -> None:
+    grid = Grid((0, 0), 1.0, (3, 3))
+    cm = Costmap.build(grid, flow_map=_flow_map(grid, np.zeros((3, 3))))  # mapped: all east
+    mapped = cm.move_costs()[1, 1, EAST]
+    assert mapped == pytest.approx(0.2)  # with the flow: clamped at c_min
+    west = [[1.5, 1.5, 1.0, np.pi]]
+    costs = []
+    for seconds in (0.5, 5.0, 50.0):
+        live = LiveFlow.from_observations(grid, west, weights=[seconds])
+        costs.append(cm.move_costs(live=live)[1, 1, EAST])
+    # beta = n / (n + 5): against the flow costs 1 + (beta - (1 - beta)) once beta > 0.4
+    beta = np.array([0.5, 5.0, 50.0]) / (np.array([0.5, 5.0, 50.0]) + 5.0)
+    assert costs == pytest.approx(np.maximum(1.0 + 2 * beta - 1.0, 0.2))
+    assert costs[0] < costs[1] < costs[2] < 2.0
 
 
 def test_live_layer_replaces_the_mapped_costs_of_the_cells_it_covers_only() -> None:
@@ -153,22 +203,22 @@ def test_live_layer_replaces_the_mapped_costs_of_the_cells_it_covers_only() -> N
     blocked = rng.random((12, 16)) < 0.1
     cm = Costmap(grid, blocked, rng.normal(size=(12, 16, 2, 2)) * 0.4, rng.random((12, 16)) < 0.8)
     before = cm.move_costs()
-    cm.live = LiveFlow.from_observations(
-        grid, rng.uniform([0, 0, 0.5, -4], [8, 6, 1.5, 4], (30, 4))
+    live = LiveFlow.from_observations(
+        grid, rng.uniform([0, 0, 0.5, -4], [8, 6, 1.5, 4], (30, 4)), weights=np.full(30, 1e9)
     )
-    with_live, seen = cm.move_costs(), cm.live.seen
+    with_live, seen = cm.move_costs(live=live), live.seen
     assert np.array_equal(with_live[~seen], before[~seen])
     steps = OFFSETS[:, ::-1] * 0.5
     length = np.linalg.norm(steps, axis=1)
-    rc = -(cm.live.mean_direction[seen] @ steps.T)
-    expect = np.maximum(length + rc + 0.5 * cm.live.mean_abs_sin[seen] * length, 0.2 * length)
+    rc = -(live.mean_direction[seen] @ steps.T)
+    expect = np.maximum(length + rc + 0.5 * live.mean_abs_sin[seen] * length, 0.2 * length)
     free = np.isfinite(before[seen])  # blocked moves stay blocked
     assert np.array_equal(np.isinf(with_live), np.isinf(before))
-    assert np.allclose(with_live[seen][free], expect[free])
-    cm.live = None
-    assert np.array_equal(cm.move_costs(), before)
-    cm.blocked = np.ones_like(blocked)  # a replaced layer is not served from the cache
-    assert np.isinf(cm.move_costs()).all()
+    # overwhelming live weight: the live layer's costs (the map's share is 1e-8)
+    assert np.allclose(with_live[seen][free], expect[free], atol=1e-6)
+    assert np.array_equal(cm.move_costs(), before)  # the costmap itself never changed
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cm.blocked = np.ones_like(blocked)  # type: ignore[misc]
 
 
 def test_bad_start_and_goal() -> None:

@@ -8,13 +8,20 @@ and a crowd seed, and drives the robot there:
     -> carrot path follower -> the robot's ORCA avoidance -> differential drive
 
 The planner and the follower see only the localizer's estimate (``ground-truth`` is the
-reference). ``crowdplanner`` repairs its D* Lite plan every ``replan_period`` seconds from
-the robot's estimated cell and a live layer of the pedestrian movements it saw during the
-last ``live_window`` seconds, placed in the world with the estimated pose.
+reference); the robot's reactive layer (`crowdmap.sim.navground_adapter.RobotControl`)
+sees people and walls in its own frame. Every ``replan_period`` seconds every planner is
+given the estimated pose and a live layer of the pedestrian movements the robot saw
+during the last ``live_window`` seconds, placed in the world with the estimated pose
+(`GridPlanner.update`: the A* planners keep their path, ``crowdplanner`` repairs its D*
+Lite plan and may hand over a new one). The localizer's uncertainty slows or stops the
+robot (`LostRobot`).
 
 A run succeeds when the true position is within ``goal_tolerance`` of the goal before the
-timeout without a collision; it ends at the first collision (failure), at the timeout, or
-at once when no path exists (the robot stays put; reason ``"no path"``). Run i of a scene
+timeout without a collision; it ends at the first collision (failure), at the timeout,
+when the robot has not moved ``stuck_distance`` in ``stuck_time`` seconds (``"stuck"``),
+when the localizer reports a non-finite pose or uncertainty (``"localizer failed"``), or
+at once when no path exists (the robot stays put; reason ``"no path"``). A start or goal
+inside an obstacle or off the map is refused when the scene is loaded. Run i of a scene
 uses task ``i % len(tasks)`` and crowd seed ``seed + i`` for every localizer and planner,
 so the combinations face the same crowds.
 """
@@ -54,6 +61,79 @@ if TYPE_CHECKING:
 #: Localizers of the experiment (``ground-truth`` is the reference row).
 NAV_LOCALIZERS = ("ground-truth", "amcl", "crowd")
 
+#: The paper's Table 2: scene -> "localizer/planner" -> (success rate, #CA mean, #CA std).
+PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
+    "fountain": {
+        "amcl/astar-shortest": (0.92, 39.26, 11.34),
+        "amcl/astar-social": (0.34, 34.38, 8.11),
+        "amcl/crowdplanner": (0.52, 43.87, 12.92),
+        "crowd/astar-shortest": (0.90, 54.62, 14.31),
+        "crowd/astar-social": (0.86, 44.71, 15.36),
+        "crowd/crowdplanner": (0.96, 40.38, 12.08),
+    },
+    "canteen": {
+        "amcl/astar-shortest": (0.90, 36.20, 7.83),
+        "amcl/astar-social": (0.86, 31.91, 8.73),
+        "amcl/crowdplanner": (0.80, 40.36, 7.69),
+        "crowd/astar-shortest": (0.82, 40.96, 12.92),
+        "crowd/astar-social": (0.84, 30.71, 10.56),
+        "crowd/crowdplanner": (0.90, 29.58, 9.64),
+    },
+    "conference": {
+        "amcl/astar-shortest": (1.00, 22.00, 8.34),
+        "amcl/astar-social": (1.00, 11.40, 6.24),
+        "amcl/crowdplanner": (1.00, 19.16, 8.78),
+        "crowd/astar-shortest": (0.90, 25.06, 7.44),
+        "crowd/astar-social": (0.92, 11.85, 10.14),
+        "crowd/crowdplanner": (0.84, 25.44, 7.68),
+    },
+}
+
+
+@dataclass(frozen=True)
+class LostRobot:
+    """What the robot does when its localizer is unsure where it is.
+
+    The navigation loop reads the localizer's position uncertainty (`position_std`) at
+    every step. Above `slow_std` the robot drives at `slow_speed` of its speed; above
+    `stop_std` it stops and asks its localizer for a measurement update every
+    `update_period` seconds (standing where it can see people and walls) until the
+    uncertainty is back below `slow_std`, or for at most `max_wait` seconds, after which
+    it drives on (slowly) for as long before it may stop again.
+
+    Attributes
+    ----------
+    slow_std, stop_std
+        Position standard deviations, m (inf turns the reaction off).
+    slow_speed
+        Share of the speed when unsure, in (0, 1].
+    update_period
+        Seconds between forced measurement updates while stopped.
+    max_wait
+        Longest stop, s.
+    """
+
+    slow_std: float = 0.5
+    stop_std: float = 1.0
+    slow_speed: float = 0.5
+    update_period: float = 0.5
+    max_wait: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (self.slow_std > 0 and self.stop_std >= self.slow_std):
+            raise InputError(
+                f"lost.slow_std, lost.stop_std: expected 0 < slow_std <= stop_std (m), "
+                f"got {self.slow_std!r}, {self.stop_std!r}"
+            )
+        if not (math.isfinite(self.slow_speed) and 0 < self.slow_speed <= 1):
+            raise InputError(
+                f"lost.slow_speed: expected a share in (0, 1], got {self.slow_speed!r}"
+            )
+        for name in ("update_period", "max_wait"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"lost.{name}: expected a time > 0 s, got {v!r}")
+
 
 @dataclass(frozen=True)
 class NavigationConfig:
@@ -72,6 +152,13 @@ class NavigationConfig:
         seen are blocked.
     replan_period, live_window
         CrowdPlanner's repair period and the span of its live layer, s.
+    replan_margin
+        CrowdPlanner's replan hysteresis (see `crowdmap.planning.CrowdPlanner`).
+    lost
+        The reaction to an unsure localizer.
+    stuck_time, stuck_distance
+        A run in which the robot moved less than `stuck_distance` m over the last
+        `stuck_time` s ends as ``"stuck"`` (boxed in by people, or frozen).
     lookahead, goal_tolerance
         Carrot distance and success radius, m.
     timeout_per_metre, min_timeout
@@ -90,6 +177,10 @@ class NavigationConfig:
     flow_only: bool = False
     replan_period: float = 1.0
     live_window: float = 3.0
+    replan_margin: float = 0.1
+    lost: LostRobot = field(default_factory=LostRobot)
+    stuck_time: float = 30.0
+    stuck_distance: float = 0.5
     lookahead: float = 1.0
     goal_tolerance: float = 0.5
     timeout_per_metre: float = 4.0
@@ -113,13 +204,16 @@ class NavigationRun:
         What ran.
     success, reason
         Outcome; reason is ``"goal"``, ``"collision-pedestrian"``, ``"collision-wall"``,
-        ``"collision-obstacle"``, ``"timeout"`` or ``"no path"``.
+        ``"collision-obstacle"``, ``"timeout"``, ``"stuck"``, ``"localizer failed"`` or
+        ``"no path"``.
     time
         Duration of the run, s (the time to goal when successful).
     metrics
         ``path_length`` (m travelled), ``planned_length`` (m, first plan),
         ``ca_actions``, ``min_distance``, ``time_intimate``, ``time_personal``,
-        ``localization_rmse`` (m), ``replans``.
+        ``localization_rmse`` (m), ``replans`` (paths replaced by the planner),
+        ``slowed_time`` and ``stopped_time`` (s driven slowly or stopped because the
+        localizer was unsure) and ``stops`` (how often it stopped for that).
     truth, estimate : (T, 3)
         True and estimated poses at each step.
     plan : (N, 2)
@@ -186,6 +280,17 @@ def mapping_stage(scene: Scene, seed: int, config: NavigationConfig | None = Non
     return run_mapping(scene, seed, mapping).robot_map
 
 
+def position_std(covariance: NDArray[np.float64]) -> float:
+    """The estimate's position uncertainty, m: the square root of the largest eigenvalue
+    of the covariance's (x, y) block (0 for a reference without covariance, NaN)."""
+    block = np.asarray(covariance, dtype=np.float64)[:2, :2]
+    if np.all(np.isnan(block)):
+        return 0.0
+    if not np.all(np.isfinite(block)):
+        return math.inf
+    return float(np.sqrt(max(np.linalg.eigvalsh(0.5 * (block + block.T))[-1], 0.0)))
+
+
 def run_navigation(
     scene: Scene,
     flow_map: FlowMap,
@@ -225,23 +330,36 @@ def run_navigation(
     )
     drive = Drive({localizer: loc}, obs.odometry)
     costmap = scene_costmap(scene, flow_map, cfg)
-    plnr = make_planner(planner, costmap, snap=True)
+    plnr = make_planner(planner, costmap, snap=True, replan_margin=cfg.replan_margin)
     first = plnr.plan(start_pose[:2], goal)
     timeout = max(
         cfg.min_timeout, cfg.timeout_per_metre * float(np.linalg.norm(goal - start_pose[:2]))
     )
-    speed = scene.robot.max_speed
+    dt = episode.dt
     live: deque[tuple[float, NDArray[np.float64]]] = deque()
-    follower = CarrotFollower(first.xy, speed, cfg.lookahead) if first.found else None
+    follower = (
+        CarrotFollower(first.xy, scene.robot.max_speed, cfg.lookahead) if first.found else None
+    )
     reason = "no path" if follower is None else "timeout"
     estimate = truth.robot_pose if loc is None else loc.estimate.pose
     truths, estimates = [truth.robot_pose], [estimate]
     people = [truth.xy]
-    replan_every = max(1, round(cfg.replan_period / episode.dt))
+    replan_every = max(1, round(cfg.replan_period / dt))
+    relocalize_every = max(1, round(cfg.lost.update_period / dt))
+    stuck_steps = round(cfg.stuck_time / dt)
+    lost = _LostState(cfg.lost)
     replans, k = 0, 0
-    while follower is not None and k * episode.dt < timeout:
+    while follower is not None and k * dt < timeout:
         k += 1
-        obs, truth = episode.step(follower.command(estimate))
+        uncertainty = 0.0 if loc is None else position_std(loc.estimate.covariance)
+        if not (np.all(np.isfinite(estimate)) and not math.isnan(uncertainty)):
+            reason = "localizer failed"
+            break
+        speed = lost.speed_factor(uncertainty, k * dt)
+        command = follower.command(estimate) * speed
+        obs, truth = episode.step(command)
+        if speed == 0.0 and loc is not None and k % relocalize_every == 0:
+            loc.request_update()  # standing still: let the filter use what it sees
         cycle = drive.step(obs, true_pose=truth.robot_pose)
         crowd, estimate = cycle.movements, cycle.estimates[localizer]
         truths.append(truth.robot_pose)
@@ -253,31 +371,39 @@ def run_navigation(
         if np.linalg.norm(truth.robot_pose[:2] - goal) <= cfg.goal_tolerance:
             reason = "goal"
             break
-        if planner == "crowdplanner":
-            if len(crowd):
-                live.append((obs.time, robot_to_world_observations(crowd, estimate)))
-            while live and live[0][0] < obs.time - cfg.live_window:
-                live.popleft()
-            if k % replan_every == 0:
-                seen = np.concatenate([w for _, w in live]) if live else np.zeros((0, 4))
-                layer = LiveFlow.from_observations(costmap.grid, seen)
-                update = plnr.replan(estimate[:2], layer)
+        if (
+            k >= stuck_steps
+            and np.linalg.norm(truths[-1][:2] - truths[-1 - stuck_steps][:2]) < cfg.stuck_distance
+        ):
+            reason = "stuck"
+            break
+        if len(crowd):
+            live.append((obs.time, robot_to_world_observations(crowd, estimate)))
+        while live and live[0][0] < obs.time - cfg.live_window:
+            live.popleft()
+        if k % replan_every == 0:
+            seen = np.concatenate([w for _, w in live]) if live else np.zeros((0, 4))
+            # one movement per person and second: each is one person-second
+            layer = LiveFlow.from_observations(costmap.grid, seen)
+            update = plnr.update(estimate, layer)
+            if update is not None and update.found:
+                follower.follow(update.xy)
                 replans += 1
-                if update is not None and update.found:
-                    follower = CarrotFollower(update.xy, speed, cfg.lookahead)
-                elif update is not None:
-                    reason = "no path"
-                    break
+            elif update is not None:
+                reason = "no path"
+                break
     tr, est = np.asarray(truths), np.asarray(estimates)
-    dt = episode.dt
     velocity = np.diff(tr[:, :2], axis=0) / dt if len(tr) > 1 else np.zeros((0, 2))
     metrics = {
         "path_length": float(np.linalg.norm(np.diff(tr[:, :2], axis=0), axis=1).sum()),
         "planned_length": first.length if first.found else math.nan,
         "ca_actions": float(ca_actions(velocity, dt)) if len(velocity) else 0.0,
         **proximity(tr[:, :2], people, dt),
-        "localization_rmse": float(np.sqrt(np.mean(position_errors(est, tr) ** 2))),
+        "localization_rmse": _rmse(est, tr),
         "replans": float(replans),
+        "slowed_time": lost.slowed_steps * dt,
+        "stopped_time": lost.stopped_steps * dt,
+        "stops": float(lost.stops),
     }
     return NavigationRun(
         localizer,
@@ -293,6 +419,46 @@ def run_navigation(
         first.xy if first.found else np.zeros((0, 2)),
         dt,
     )
+
+
+def _rmse(estimate: NDArray[np.float64], truth: NDArray[np.float64]) -> float:
+    """Position RMSE over the steps with a finite estimate (NaN if none)."""
+    ok = np.all(np.isfinite(estimate), axis=1)
+    if not ok.any():
+        return math.nan
+    return float(np.sqrt(np.mean(position_errors(estimate[ok], truth[ok]) ** 2)))
+
+
+class _LostState:
+    """The robot's reaction to its localizer's uncertainty (see `LostRobot`)."""
+
+    def __init__(self, policy: LostRobot) -> None:
+        self.policy = policy
+        self.stopped_since: float | None = None
+        self.resume_after = -math.inf  # no new stop before this time (after a timed-out wait)
+        self.stops = self.slowed_steps = self.stopped_steps = 0
+
+    def speed_factor(self, uncertainty: float, now: float) -> float:
+        """The share of the follower's speed to drive at, given the position std (m)."""
+        p = self.policy
+        if self.stopped_since is not None:
+            waited = now - self.stopped_since
+            if uncertainty <= p.slow_std or waited >= p.max_wait:
+                if waited >= p.max_wait:
+                    self.resume_after = now + p.max_wait  # drive on for as long as it waited
+                self.stopped_since = None
+            else:
+                self.stopped_steps += 1
+                return 0.0
+        if uncertainty > p.stop_std and now >= self.resume_after:
+            self.stopped_since = now
+            self.stops += 1
+            self.stopped_steps += 1
+            return 0.0
+        if uncertainty > p.slow_std:
+            self.slowed_steps += 1
+            return p.slow_speed
+        return 1.0
 
 
 def run_experiment(
@@ -352,7 +518,9 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
     Per key: ``runs``, ``success_rate`` and ``success_ci`` (Wilson 95 %),
     ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %), ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
-    ``no_path``, ``time_to_goal_mean`` (successful runs), ``path_length_mean``,
+    ``stuck``, ``localizer_failed``, ``no_path``, ``runs_with_stops`` (runs in which the
+    robot stopped to relocalize), ``stops_mean``, ``stopped_time_mean``,
+    ``slowed_time_mean``, ``time_to_goal_mean`` (successful runs), ``path_length_mean``,
     ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
     ``localization_rmse_mean``.
     """
@@ -383,7 +551,17 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
                 x in ("collision-wall", "collision-obstacle") for x in reasons
             ),
             "timeouts": reasons.count("timeout"),
+            "stuck": reasons.count("stuck"),
+            "localizer_failed": reasons.count("localizer failed"),
             "no_path": reasons.count("no path"),
+            "runs_with_stops": sum(float(r.get("stops", 0.0)) > 0 for r in rows),
+            "stops_mean": mean("stops") if all("stops" in r for r in rows) else math.nan,
+            "stopped_time_mean": (
+                mean("stopped_time") if all("stopped_time" in r for r in rows) else math.nan
+            ),
+            "slowed_time_mean": (
+                mean("slowed_time") if all("slowed_time" in r for r in rows) else math.nan
+            ),
             "time_to_goal_mean": mean("time", ok),
             "path_length_mean": mean("path_length"),
             "min_distance_mean": mean("min_distance"),

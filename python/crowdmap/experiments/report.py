@@ -17,7 +17,12 @@ from typing import Any
 import numpy as np
 
 from crowdmap.experiments.localization import METHODS, PAPER_MSE
-from crowdmap.experiments.navigation import plot_ca_actions, plot_trajectories, summarize
+from crowdmap.experiments.navigation import (
+    PAPER_TABLE2,
+    plot_ca_actions,
+    plot_trajectories,
+    summarize,
+)
 from crowdmap.experiments.store import ResultStore, StoredEpisode
 from crowdmap.experiments.sweep import ReproduceConfig
 
@@ -76,9 +81,17 @@ def _setup(config: ReproduceConfig) -> list[str]:
         "| simulator | Gazebo with Menge crowds, real time | navground 0.7 (C++ core), "
         f"{eng.dt:g} s steps, as fast as it computes |",
         "| crowd model | Menge | ORCA pedestrians on routes, stuck walkers replaced |",
-        "| robot | differential drive | differential drive, ORCA avoidance, "
-        f"wheel axis {eng.wheel_axis:g} m |",
-        f"| collision avoidance | learned policy | navground ORCA (horizon {eng.horizon:g} s) |",
+        "| robot | differential drive | differential drive, "
+        f"wheel axis {eng.wheel_axis:g} m, at most {eng.robot.max_angular_speed:g} rad/s, "
+        f"{eng.robot.max_acceleration:g} m/s², {eng.robot.max_angular_acceleration:g} rad/s² |",
+        f"| collision avoidance | learned policy | navground {eng.robot.behavior} "
+        f"(horizon {eng.robot.horizon:g} s"
+        + (
+            ", effective centre"
+            if eng.robot.behavior == "orca" and eng.robot.effective_center
+            else ""
+        )
+        + ") |",
         f"| pedestrian tracking | yes | 360 degrees, {sens.perception_range:g} m, occluded, "
         f"{sens.position_noise:g} m noise, detection {sens.detection_probability:g} |",
         f"| lidar | yes | {eng.lidar_beams} beams, {eng.lidar_range:g} m, "
@@ -210,12 +223,15 @@ def _navigation(
         "## Table 2: navigation",
         "",
         "Success rate with its 95 % Wilson interval and #CA actions per run as mean (std) "
-        "with the 95 % t interval of the mean. The paper's Table 2 values are not transcribed "
-        "in crowdmap, so they are not shown; compare with the paper directly.",
+        "with the 95 % t interval of the mean, beside the paper's (its Table 2; it has no "
+        "true-pose row). Runs end at the goal, a collision (people/geometry), the timeout, "
+        "or stuck (not 0.5 m moved in 30 s); 'stopped' counts the runs in which the robot "
+        "stopped to relocalize because its localizer was unsure.",
         "",
-        "| scene | localizer/planner | runs | success | 95 % CI | #CA mean (std) | 95 % CI "
-        "| collisions (people/geometry) | timeouts | time to goal (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| scene | localizer/planner | runs | success | 95 % CI | paper | #CA mean (std) "
+        "| 95 % CI | paper #CA | collisions (people/geometry) | timeouts | stuck | stopped "
+        "| time to goal (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scene in scenes:
         records = [e.record for e in eps if e.scene == scene]
@@ -225,12 +241,16 @@ def _navigation(
             s = summary[key]
             lo, hi = s["success_ci"]
             clo, chi = s["ca_actions_ci"]
+            paper = PAPER_TABLE2.get(scene, {}).get(key)
+            paper_success = f"{paper[0]:.2f}" if paper else "-"
+            paper_ca = f"{paper[1]:.1f} ({paper[2]:.1f})" if paper else "-"
             lines.append(
                 f"| {scene} | {key} | {s['runs']} | {s['success_rate']:.2f} | "
-                f"[{lo:.2f}, {hi:.2f}] | {s['ca_actions_mean']:.1f} ({s['ca_actions_std']:.1f})"
-                f" | {_interval(clo, chi)} | {s['collisions']} ({s['collisions_people']}/"
-                f"{s['collisions_geometry']}) | {s['timeouts']} | "
-                f"{_fmt(s['time_to_goal_mean'], 1)} |"
+                f"[{lo:.2f}, {hi:.2f}] | {paper_success} | "
+                f"{s['ca_actions_mean']:.1f} ({s['ca_actions_std']:.1f})"
+                f" | {_interval(clo, chi)} | {paper_ca} | {s['collisions']} "
+                f"({s['collisions_people']}/{s['collisions_geometry']}) | {s['timeouts']} | "
+                f"{s['stuck']} | {s['runs_with_stops']} | {_fmt(s['time_to_goal_mean'], 1)} |"
             )
         fig = plot_trajectories(load_scene(scene), records)
         fig.savefig(figures / f"navigation_trajectories_{scene}.png", dpi=100)

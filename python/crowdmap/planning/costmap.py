@@ -7,8 +7,9 @@ Layers
   closer than ``inflation`` to an occupied cell's centre);
 - **flow**: each cell's crowd-flow modes from a `crowdmap.flowmap.FlowMap` (sampled at the
   cell centre, so the two grids need not match), and whether anyone was ever seen there;
-- **live** (optional): flow measured by the robot recently, which replaces the mapped modes
-  in the cells it covers (see `LiveFlow`).
+- **live** (optional, passed to `Costmap.move_costs`): flow measured by the robot
+  recently, blended with the mapped modes in the cells it covers, by how much of it was
+  seen there (see `LiveFlow`).
 
 Move cost
 ---------
@@ -28,6 +29,13 @@ where nobody was ever seen cost ``(1 + unobserved_penalty) |v|`` (``inf`` blocks
 cells with people seen but no flow (everyone standing) cost |v|. Moves into or out of a
 blocked cell, and diagonal moves that cut the corner of a blocked cell, cost ``inf``; with
 an infinite penalty the unseen cells count as blocked (the flow-only mode).
+
+Live blending
+-------------
+RC and LC are linear in the mode vectors, so a cell where the live layer has seen n
+person-seconds of movement uses ``beta RC_live + (1 - beta) RC_map`` (and the same for
+LC and for the unobserved penalty) with ``beta = n / (n + live_prior)``: one passer-by
+nudges the mapped flow, a stream of people walking against it overrides it.
 """
 
 from __future__ import annotations
@@ -62,6 +70,9 @@ class CostParams:
         Lower bound of a move's cost per metre, > 0.
     unobserved_penalty
         Extra cost per metre in cells where nobody was ever seen; ``inf`` blocks them.
+    live_prior
+        Person-seconds of live observation at which a cell's live flow weighs as much as
+        its mapped flow (see "Live blending"), > 0.
     heuristic
         ``"admissible"`` (c_min x octile distance: searches are optimal) or ``"paper"``
         (plain octile distance, inadmissible once flow makes moves cheaper than their
@@ -72,6 +83,7 @@ class CostParams:
     w_lc: float = 0.5
     c_min: float = 0.2
     unobserved_penalty: float = 1.0
+    live_prior: float = 5.0
     heuristic: str = "admissible"
 
     def __post_init__(self) -> None:
@@ -84,20 +96,24 @@ class CostParams:
         penalty = self.unobserved_penalty
         if np.isnan(penalty) or penalty < 0:
             raise InputError(f"unobserved_penalty: expected a number >= 0 or inf, got {penalty!r}")
+        if not (np.isfinite(self.live_prior) and self.live_prior > 0):
+            raise InputError(f"live_prior: expected a number > 0, got {self.live_prior!r}")
         if self.heuristic not in ("admissible", "paper"):
             raise InputError(f"heuristic: expected 'admissible' or 'paper', got {self.heuristic!r}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class LiveFlow:
     """Flow the robot measured itself: each recent observation is a mode of its cell with
-    weight 1/n (n observations in the cell), so opposite flows cancel in the resistance
+    its share of the cell's observation weight, so opposite flows cancel in the resistance
     term but not in the lubrication term, as mapped modes would.
 
     Attributes
     ----------
     seen : (rows, cols) bool
         Cells with at least one observation.
+    weight : (rows, cols)
+        The observations' summed weight per cell, person-seconds (0 where not seen).
     mean_direction : (rows, cols, 2)
         Mean of the observations' unit directions (standing people count as 0), world
         frame; 0 where not seen.
@@ -107,12 +123,18 @@ class LiveFlow:
     """
 
     seen: NDArray[np.bool_]
+    weight: NDArray[np.float64]
     mean_direction: NDArray[np.float64]
     mean_abs_sin: NDArray[np.float64]
 
     @classmethod
     def from_observations(
-        cls, grid: Grid, observations: ArrayLike, dt: float = 1.0, min_speed: float = 0.2
+        cls,
+        grid: Grid,
+        observations: ArrayLike,
+        dt: float = 1.0,
+        min_speed: float = 0.2,
+        weights: ArrayLike | None = None,
     ) -> LiveFlow:
         """Bin recent movements into `grid`.
 
@@ -127,18 +149,31 @@ class LiveFlow:
             `min_speed` (m/s) counts as standing. Starts off the grid are ignored.
         dt
             The observations' window, s.
+        weights
+            Shape (N,): each observation's weight, person-seconds (default 1). A tracker
+            reporting every person's last-second movement at f Hz gives each 1 / (f dt),
+            since its windows overlap.
         """
         obs = as_array(observations, "observations", ncols=4)
+        if weights is None:
+            wts = np.ones(len(obs))
+        else:
+            wts = as_array(weights, "weights")
+            if wts.shape != (len(obs),) or np.any(wts < 0):
+                raise InputError(
+                    f"weights: expected {len(obs)} weights >= 0, got shape {wts.shape}"
+                )
         p = obs[:, :2]
         moving = (obs[:, 2] / positive(dt, "dt") >= min_speed)[:, None]
         v = np.column_stack((np.cos(obs[:, 3]), np.sin(obs[:, 3])))
         rows, cols, inside = grid.cell_of(p)
         flat = rows[inside] * grid.shape[1] + cols[inside]
-        unit = np.where(moving, v, 0.0)[inside]
+        w = wts[inside]
+        unit = np.where(moving, v, 0.0)[inside] * w[:, None]
         size = grid.shape[0] * grid.shape[1]
-        n = np.bincount(flat, minlength=size).astype(np.float64)
+        n = np.bincount(flat, weights=w, minlength=size)
         seen = n > 0
-        denom = np.maximum(n, 1.0)
+        denom = np.where(seen, n, 1.0)
         direction = np.stack(
             [np.bincount(flat, weights=unit[:, k], minlength=size) / denom for k in range(2)],
             axis=-1,
@@ -150,15 +185,21 @@ class LiveFlow:
             axis=-1,
         )
         shape = grid.shape
-        return cls(seen.reshape(shape), direction.reshape(*shape, 2), abs_sin.reshape(*shape, 8))
+        return cls(
+            seen.reshape(shape),
+            n.reshape(shape),
+            direction.reshape(*shape, 2),
+            abs_sin.reshape(*shape, 8),
+        )
 
 
-@dataclass
+@dataclass(frozen=True)
 class Costmap:
-    """Layers on one grid (see the module docstring).
+    """Layers on one grid (see the module docstring); immutable, so planners can share it.
 
     Build one with `Costmap.build`. Attributes are arrays of shape ``grid.shape``
-    (``modes`` has a trailing (K, 2)).
+    (``modes`` has a trailing (K, 2)); treat them as read-only (costs computed from them
+    are cached).
 
     Attributes
     ----------
@@ -172,8 +213,6 @@ class Costmap:
         Whether anyone was ever seen in the cell (flow layer).
     params
         Cost weights.
-    live
-        The live layer, if any.
     """
 
     grid: Grid
@@ -181,7 +220,6 @@ class Costmap:
     mode_vectors: NDArray[np.float64]
     observed: NDArray[np.bool_]
     params: CostParams = field(default_factory=CostParams)
-    live: LiveFlow | None = None
 
     @classmethod
     def build(
@@ -246,45 +284,51 @@ class Costmap:
         scale = self.params.c_min if self.params.heuristic == "admissible" else 1.0
         return scale * self.grid.resolution
 
-    def move_costs(self, flow: bool = True) -> NDArray[np.float64]:
+    def move_costs(self, flow: bool = True, live: LiveFlow | None = None) -> NDArray[np.float64]:
         """Cost of every move, shape (rows, cols, 8), metres-equivalent (a new array).
 
-        The static and flow layers' costs are computed once and cached (treat those layers
-        as fixed after `build`; replace an array to change it); the live layer is applied
-        to the cells it covers at each call, so a replan costs O(cells seen).
+        The static and flow layers' costs are computed once and cached; the live layer is
+        blended into the cells it covers at each call, so a replan costs O(cells seen).
 
         Parameters
         ----------
         flow
             False gives plain distance (the static layer only), for a shortest-path
-            planner.
+            planner (`live` is then ignored).
+        live
+            The robot's recent observations (see "Live blending" in the module docstring).
         """
         if not flow:
             return self._cached("distance", self._distance_costs).copy()
         cost = self._cached("flow", self._flow_costs).copy()
-        if self.live is not None and self.live.seen.any():
-            cells = np.nonzero(self.live.seen)
+        if live is not None and live.seen.any():
+            if live.seen.shape != self.grid.shape:
+                raise InputError(
+                    f"live: expected a layer on the costmap's grid {self.grid.shape}, "
+                    f"got {live.seen.shape}"
+                )
+            cells = np.nonzero(live.seen)
             steps, length = self._steps()
             p = self.params
-            # the same arithmetic as the mapped modes' for one (K = 1) mode per cell
-            rc = -np.einsum("nx,dx->nd", self.live.mean_direction[cells], steps)
-            lc = self.live.mean_abs_sin[cells] * length
-            live = np.maximum(length + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
+            # the mapped modes' arithmetic for one (K = 1) live mode per cell
+            rc_live = -np.einsum("nx,dx->nd", live.mean_direction[cells], steps)
+            lc_live = live.mean_abs_sin[cells] * length
+            rc_map, lc_map = (a[cells] for a in self._cached("terms", self._flow_terms))
+            beta = (live.weight[cells] / (live.weight[cells] + p.live_prior))[:, None]
+            unseen = ~self.observed[cells][:, None]
+            penalty = np.where(unseen, (1.0 - beta) * p.unobserved_penalty, 0.0)
+            rc = beta * rc_live + (1.0 - beta) * rc_map
+            lc = beta * lc_live + (1.0 - beta) * lc_map
+            blended = np.maximum(
+                length * (1.0 + penalty) + p.w_rc * rc + p.w_lc * lc, p.c_min * length
+            )
             bad = self._cached("bad", self._bad_moves)[cells]
-            cost[cells] = np.where(bad, np.inf, live)
+            cost[cells] = np.where(bad, np.inf, blended)
         return cost
 
     def _cached(self, name: str, compute: Callable[[], NDArray]) -> NDArray:
-        """`compute()` cached under `name` while the layers and params stay the same."""
-        layers = (self.blocked, self.mode_vectors, self.observed)
+        """`compute()`, computed once per costmap (its layers are fixed)."""
         cache = self.__dict__.setdefault("_cache", {})
-        # the cache holds the layers it was computed from, so their ids cannot be reused
-        same = "layers" in cache and all(
-            a is b for a, b in zip(cache["layers"], layers, strict=True)
-        )
-        if not (same and cache["params"] == self.params):
-            cache.clear()
-            cache["layers"], cache["params"] = layers, self.params
         if name not in cache:
             cache[name] = compute()
         return cache[name]
@@ -298,14 +342,20 @@ class Costmap:
         _, length = self._steps()
         return self._block(np.broadcast_to(length, (*self.grid.shape, 8)).copy())
 
-    def _flow_costs(self) -> NDArray[np.float64]:
-        """Move costs of the static and flow layers (no live layer)."""
-        steps, length = self._steps()
-        p = self.params
+    def _flow_terms(self) -> NDArray[np.float64]:
+        """RC and LC of every move, stacked (2, rows, cols, 8) (0 where no modes)."""
+        steps, _ = self._steps()
         f = self.mode_vectors
         # (rows, cols, 8): sum_i v . f_i and sum_i |v x f_i| for every move
         rc = -np.einsum("rckx,dx->rcd", f, steps)
         lc = np.abs(f[..., 0, None] * steps[:, 1] - f[..., 1, None] * steps[:, 0]).sum(axis=2)
+        return np.stack((rc, lc))
+
+    def _flow_costs(self) -> NDArray[np.float64]:
+        """Move costs of the static and flow layers (no live layer)."""
+        _, length = self._steps()
+        p = self.params
+        rc, lc = self._cached("terms", self._flow_terms)
         cost = np.maximum(length + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
         unseen = (1.0 + p.unobserved_penalty) * length
         return self._block(np.where(self.observed[..., None], cost, unseen))

@@ -46,14 +46,26 @@ class CarrotFollower:
         p = as_array(path, "path", ncols=2)
         if len(p) == 0:
             raise InputError("path: expected at least one waypoint")
-        self.path = p
         self.max_speed = positive(max_speed, "max_speed")
         self.lookahead = positive(lookahead, "lookahead")
         self.slow_radius = positive(slow_radius, "slow_radius")
         self.search_window = positive(search_window, "search_window")
+        self._set_path(p)
+
+    def _set_path(self, p: NDArray[np.float64]) -> None:
+        self.path = p
         seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
         self._s = np.concatenate(([0.0], np.cumsum(seg)))  # arc length at each waypoint
         self._progress = 0.0
+
+    def follow(self, path: ArrayLike) -> None:
+        """Switch to a new path (a replan). The robot's progress on it is where the robot
+        projects onto it at the next `command` (searched from its start), so a path that
+        starts at the centre of the robot's cell does not send the robot back there."""
+        p = as_array(path, "path", ncols=2)
+        if len(p) == 0:
+            raise InputError("path: expected at least one waypoint")
+        self._set_path(p)
 
     @property
     def goal(self) -> NDArray[np.float64]:

@@ -1,11 +1,20 @@
 """The three planners of the paper's Table 2, behind one interface.
 
-A planner sees a costmap, a start and a goal, nothing else (nav2's planner seam):
+A planner sees a costmap, a start and a goal, nothing else (nav2's planner seam). Every
+planner offers the same two calls: ``plan(start, goal)`` and, at the replanning rate,
+``update(pose, live)``, which returns a new `Plan` when the planner wants the robot to
+take one and None to keep the current path:
 
 - ``astar-shortest`` (`AStarPlanner` with ``flow=False``): A* on distance, static layer only;
 - ``astar-social`` (`AStarPlanner` with ``flow=True``): A* on the crowd-flow costs, once;
-- ``crowdplanner`` (`CrowdPlanner`): D* Lite on the crowd-flow costs, repaired at a fixed
-  rate as the robot moves and its live layer changes.
+- ``crowdplanner`` (`CrowdPlanner`): D* Lite on the crowd-flow costs, repaired at each
+  update as the robot moves and its live layer changes. A repaired path replaces the
+  current one only when it is cheaper, under the new costs, than what is left of the
+  current one by more than ``replan_margin`` (replan hysteresis: a path that flickers
+  between two near-equal routes makes the robot weave), or when the current one is
+  blocked.
+
+The costmap is never changed by a planner; the live layer is an argument.
 
 Start and goal must be on the map and outside the inflated static layer; with
 ``snap=True`` a point off the map moves to the map's edge and a blocked one to the nearest
@@ -21,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from crowdmap.errors import InputError
-from crowdmap.planning.costmap import Costmap, LiveFlow
+from crowdmap.planning.costmap import OFFSETS, Costmap, LiveFlow
 from crowdmap.planning.search import DStarLite, shortest_path
 
 PLANNERS = ("astar-shortest", "astar-social", "crowdplanner")
@@ -90,9 +99,10 @@ class GridPlanner(ABC):
     def plan(self, start: ArrayLike, goal: ArrayLike) -> Plan:
         """Plan from world point `start` to world point `goal` (m)."""
 
-    def replan(self, start: ArrayLike, live: LiveFlow | None = None) -> Plan | None:
-        """Called at the replanning rate with the robot's position; a planner that plans
-        once returns None (keep the current plan)."""
+    def update(self, pose: ArrayLike, live: LiveFlow | None = None) -> Plan | None:
+        """Called at the replanning rate with the robot's pose (x, y[, theta]), world
+        frame, and its live layer; returns a plan to take instead of the current one, or
+        None to keep it (a planner that plans once always returns None)."""
         return None
 
     def _resolve(self, xy: ArrayLike, name: str, notes: list[str]) -> tuple[int, int]:
@@ -160,21 +170,35 @@ class AStarPlanner(GridPlanner):
 class CrowdPlanner(GridPlanner):
     """D* Lite on the crowd-flow costs, repaired as the robot moves and sees the crowd.
 
-    `replan` moves the search's start to the robot's cell, installs the live layer,
-    passes D* Lite the window of moves whose cost changed, and repairs.
+    `update` moves the search's start to the robot's cell, passes D* Lite the window of
+    moves whose cost changed under the live layer, repairs, and hands the repaired path
+    over only if it beats the rest of the current one by ``replan_margin`` (see the
+    module docstring).
+
+    Parameters
+    ----------
+    costmap, snap
+        As in `GridPlanner`.
+    replan_margin
+        Share of the current path's remaining cost by which a new path must be cheaper
+        to replace it, in [0, 1).
     """
 
     name = "crowdplanner"
 
-    def __init__(self, costmap: Costmap, snap: bool = False) -> None:
+    def __init__(self, costmap: Costmap, snap: bool = False, replan_margin: float = 0.1) -> None:
         if costmap.params.heuristic != "admissible":
             raise InputError(
                 "crowdplanner: D* Lite needs the admissible heuristic (an inconsistent one "
                 "breaks its repair); the 'paper' heuristic is available to the A* planners"
             )
+        if not (np.isfinite(replan_margin) and 0.0 <= replan_margin < 1.0):
+            raise InputError(f"replan_margin: expected a share in [0, 1), got {replan_margin!r}")
         super().__init__(costmap, snap)
+        self.replan_margin = float(replan_margin)
         self._search: DStarLite | None = None
         self._costs: NDArray[np.float64] | None = None
+        self._current: Plan | None = None
 
     def plan(self, start: ArrayLike, goal: ArrayLike) -> Plan:
         notes: list[str] = []
@@ -182,22 +206,48 @@ class CrowdPlanner(GridPlanner):
         g = self._resolve(goal, "goal", notes)
         self._costs = self.costmap.move_costs(flow=True)
         self._search = DStarLite(self._costs, s, g, self.costmap.h_scale)
-        return self._make(self._search.plan(), notes)
+        self._current = self._make(self._search.plan(), notes)
+        return self._current
 
-    def replan(self, start: ArrayLike, live: LiveFlow | None = None) -> Plan | None:
-        if self._search is None or self._costs is None:
-            raise InputError("replan: call plan(start, goal) first")
+    def update(self, pose: ArrayLike, live: LiveFlow | None = None) -> Plan | None:
+        """Repair from the robot's cell under the live layer (see the class docstring);
+        a `Plan` that was not found means the goal can no longer be reached."""
+        if self._search is None or self._costs is None or self._current is None:
+            raise InputError("update: call plan(start, goal) first")
         notes: list[str] = []
-        self.costmap.live = live
-        s = self._resolve(start, "start", notes)
+        s = self._resolve(np.asarray(pose, dtype=np.float64).reshape(-1)[:2], "start", notes)
         self._search.move_start(s)
-        costs = self.costmap.move_costs(flow=True)
+        costs = self.costmap.move_costs(flow=True, live=live)
         changed = np.argwhere(np.any(costs != self._costs, axis=2))
         if len(changed):
             (r0, c0), (r1, c1) = changed.min(axis=0), changed.max(axis=0) + 1
             self._search.update(int(r0), int(c0), costs[r0:r1, c0:c1])
             self._costs = costs
-        return self._make(self._search.plan(), notes)
+        repaired = self._make(self._search.plan(), notes)
+        if not repaired.found:
+            self._current = repaired
+            return repaired
+        rest = self._remaining_cost(s, costs)
+        if repaired.cost < (1.0 - self.replan_margin) * rest:
+            self._current = repaired
+            return repaired
+        return None
+
+    def _remaining_cost(self, cell: tuple[int, int], costs: NDArray[np.float64]) -> float:
+        """Cost under `costs` of the current path from its cell nearest to `cell` (the
+        robot's), plus the straight step there at the lowest cost per metre; inf when a
+        move of it is blocked."""
+        assert self._current is not None
+        path = self._current.cells
+        gap = np.abs(path - np.asarray(cell)).max(axis=1)  # Chebyshev distance in cells
+        j = int(np.argmin(gap))
+        rest = path[j:]
+        step = rest[1:] - rest[:-1]
+        # direction index of each move in OFFSETS' order
+        lookup = {(int(dr), int(dc)): d for d, (dr, dc) in enumerate(OFFSETS)}
+        dirs = np.array([lookup[(int(a), int(b))] for a, b in step], dtype=np.int64)
+        along = float(costs[rest[:-1, 0], rest[:-1, 1], dirs].sum()) if len(dirs) else 0.0
+        return along + float(gap[j]) * self.costmap.h_scale
 
     @property
     def expansions(self) -> int:
@@ -205,12 +255,15 @@ class CrowdPlanner(GridPlanner):
         return 0 if self._search is None else self._search.expansions
 
 
-def make_planner(name: str, costmap: Costmap, snap: bool = False) -> GridPlanner:
-    """The planner called `name` (one of `PLANNERS`)."""
+def make_planner(
+    name: str, costmap: Costmap, snap: bool = False, replan_margin: float = 0.1
+) -> GridPlanner:
+    """The planner called `name` (one of `PLANNERS`); `replan_margin` is
+    `CrowdPlanner`'s."""
     if name == "astar-shortest":
         return AStarPlanner(costmap, flow=False, snap=snap)
     if name == "astar-social":
         return AStarPlanner(costmap, flow=True, snap=snap)
     if name == "crowdplanner":
-        return CrowdPlanner(costmap, snap=snap)
+        return CrowdPlanner(costmap, snap=snap, replan_margin=replan_margin)
     raise InputError(f"planner: expected one of {', '.join(PLANNERS)}, got {name!r}")
