@@ -212,11 +212,15 @@ def test_local_observations_match_the_truth_with_perfect_sensors():
                 continue
             d = end.xy[j[0]] - start.xy[i]
             assert np.linalg.norm(start.xy[i] - world[:2]) < 0.01
+            if k > k0 + 10:
+                # the person was occluded at the window's end, which was interpolated
+                # linearly between the detections around it: a walker's curve is cut
+                assert abs(world[2] - np.hypot(*d)) < 0.05
+                continue
             assert abs(world[2] - np.hypot(*d)) < 0.01
             if np.hypot(*d) > 0.2:
                 assert angle_difference(world[3], np.arctan2(d[1], d[0])) < np.deg2rad(0.5)
             checked += 1
-        del k
     assert checked > 50
 
 

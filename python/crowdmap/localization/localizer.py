@@ -317,6 +317,11 @@ class ParticleLocalizer:
         """The filter's estimate."""
         return self.filter.estimate()
 
+    def request_update(self) -> None:
+        """Run a measurement update at the next step even if the robot has not moved
+        (`ParticleFilter.request_update`), for a robot standing still to relocalize."""
+        self.filter.request_update()
+
     def _update(self, scan: ArrayLike | None, people: ArrayLike | None) -> None:
         pf = self.filter
         terms: list[tuple[NDArray[np.float64], float]] = []  # (log-likelihood, observations)

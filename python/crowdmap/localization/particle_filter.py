@@ -237,6 +237,7 @@ class ParticleFilter:
         self._odom = np.zeros(3)
         self._odom_applied = np.zeros(3)
         self._motion_due = False
+        self._update_requested = False
         self._resample_pending = False
         self.n_updates = self.n_resamples = self.n_injected = 0
         self.n_predictions = self.n_rejected = self.predictions_since_update = 0
@@ -290,13 +291,24 @@ class ParticleFilter:
         self._moved_a += abs(float(wrap_angle(rot1 + rot2)))
         self.n_predictions += 1
         self.predictions_since_update += 1
-        self._motion_due = self._moved_d >= self.update_min_d or self._moved_a >= self.update_min_a
+        self._motion_due = (
+            self._update_requested
+            or self._moved_d >= self.update_min_d
+            or self._moved_a >= self.update_min_a
+        )
+        self._update_requested = False
         if self._motion_due:
             self.particles = sample_motion(
                 self.particles, self._odom_applied, self._odom, self.alpha, self.rng
             )
             self._odom_applied = self._odom.copy()
             self._moved_d = self._moved_a = 0.0
+
+    def request_update(self) -> None:
+        """Make the next `predict` apply the motion so far and ask for a measurement
+        update even if the robot has not moved `update_min_d` / `update_min_a` (nav2
+        AMCL's ``request_nomotion_update``: a robot standing still to relocalize)."""
+        self._update_requested = True
 
     @property
     def wants_update(self) -> bool:

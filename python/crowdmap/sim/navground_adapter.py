@@ -13,7 +13,7 @@ Facts about navground 0.7 this adapter relies on (each was checked by experiment
 - ORCA is deterministic (no randomness); the only noise, the lidar's, is seeded here;
 - a teleported agent is invisible to its neighbours for one step unless the spatial index
   is refreshed (``space_agents_apart(0, False, 1)``), which `teleport` does;
-- ``Target.Velocity`` keeps ORCA as the robot's avoidance policy; its angular speed comes
+- ``Target.Velocity`` keeps the robot's behaviour as its avoidance policy; its angular speed comes
   from the behaviour, the differential drive clips what it cannot do;
 - a 2-pi lidar with ``resolution`` n spans its field of view with both ends included, so
   the field of view is set to 2 pi (n - 1) / n for n distinct beams at -pi + 2 pi k / n;
@@ -28,14 +28,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import pairwise
 
 import navground.core as core
+import navground.core.behavior_modulations as modulations
 import navground.sim as ngsim
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap.errors import InputError
 from crowdmap.geometry import wrap_angle
 from crowdmap.sim.scene import Scene
 
@@ -46,7 +48,82 @@ _BEHAVIORS = {
     "orca": core.behaviors.ORCABehavior,
     "social_force": core.behaviors.SocialForceBehavior,
     "hrvo": core.behaviors.HRVOBehavior,
+    "hl": core.behaviors.HLBehavior,
+    "dummy": core.behaviors.DummyBehavior,
 }
+#: The robot's reactive behaviours: every navground behaviour ("dummy" avoids nothing).
+ROBOT_BEHAVIORS = tuple(_BEHAVIORS)
+
+
+@dataclass(frozen=True)
+class RobotControl:
+    """The robot's reactive layer: a navground behaviour on a differential drive.
+
+    The behaviour turns the path follower's velocity request into wheel commands that
+    avoid the people and the walls within the robot's sensing range, in the robot's own
+    frame, so it never depends on the localizer's estimate.
+
+    Attributes
+    ----------
+    behavior
+        One of `ROBOT_BEHAVIORS`: ``"orca"`` (van den Berg et al. 2011), ``"hrvo"``
+        (Snape et al. 2011), ``"hl"`` (human-like, Guzzi et al. 2013), ``"social_force"``
+        (Helbing & Molnar 1995) or ``"dummy"`` (no avoidance, a reference).
+    effective_center
+        ORCA only: plan for a point ahead of the wheel axis, navground's handling of a
+        non-holonomic robot (otherwise ORCA plans holonomic velocities that the drive
+        can only approximate by turning on the spot).
+    max_angular_speed
+        Turn-rate limit, rad/s (nav2's velocity smoother default, 2.5; the wheels alone
+        would allow 2 x speed / axis, 6.1 rad/s).
+    max_acceleration, max_angular_acceleration
+        Acceleration limits, m/s² and rad/s² (nav2's velocity smoother defaults, 2.5 and
+        3.2); inf disables them.
+    horizon
+        Avoidance time horizon, s.
+    safety_margin
+        Extra clearance kept from people and walls, m.
+    """
+
+    behavior: str = "orca"
+    effective_center: bool = True
+    max_angular_speed: float = 2.5
+    max_acceleration: float = 2.5
+    max_angular_acceleration: float = 3.2
+    horizon: float = 5.0
+    safety_margin: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.behavior not in ROBOT_BEHAVIORS:
+            raise InputError(
+                f"robot behavior: expected one of {', '.join(ROBOT_BEHAVIORS)}, "
+                f"got {self.behavior!r}"
+            )
+        for name in ("max_angular_speed", "max_acceleration", "max_angular_acceleration"):
+            value = getattr(self, name)
+            if not (value > 0):  # inf allowed, NaN refused
+                raise InputError(f"robot {name}: expected a limit > 0 (or inf), got {value!r}")
+        if not (math.isfinite(self.horizon) and self.horizon > 0):
+            raise InputError(f"robot horizon: expected a time > 0 s, got {self.horizon!r}")
+        if not (math.isfinite(self.safety_margin) and self.safety_margin >= 0):
+            raise InputError(
+                f"robot safety_margin: expected a distance >= 0 m, got {self.safety_margin!r}"
+            )
+
+    def behavior_for(self, max_speed: float) -> core.Behavior:
+        """A navground behaviour with these settings, for a robot of `max_speed` m/s."""
+        rb = _BEHAVIORS[self.behavior]()
+        rb.optimal_speed = max_speed
+        rb.horizon = self.horizon
+        rb.safety_margin = self.safety_margin
+        if self.behavior == "orca":
+            rb.set("effective_center", self.effective_center)
+        if math.isfinite(self.max_acceleration) or math.isfinite(self.max_angular_acceleration):
+            limit = modulations.LimitAccelerationModulation()
+            limit.set("max_acceleration", self.max_acceleration)
+            limit.set("max_angular_acceleration", self.max_angular_acceleration)
+            rb.add_modulation(limit)
+        return rb
 
 
 @dataclass(frozen=True)
@@ -66,9 +143,11 @@ class EngineConfig:
     robot_sensing_range
         How far the robot's avoidance looks for people, m (its perception range).
     horizon
-        Avoidance time horizon, s.
+        The pedestrians' avoidance time horizon, s.
     safety_margin
-        Extra clearance kept by the avoidance, m.
+        Extra clearance kept by the pedestrians' avoidance, m.
+    robot
+        The robot's reactive layer.
     wheel_axis
         Distance between the robot's wheels, m (a Turtlebot's is about 0.23 m).
     lidar_beams, lidar_range, lidar_noise
@@ -80,6 +159,7 @@ class EngineConfig:
     robot_sensing_range: float = 5.0
     horizon: float = 5.0
     safety_margin: float = 0.05
+    robot: RobotControl = field(default_factory=RobotControl)
     wheel_axis: float = 0.23
     lidar_beams: int = 360
     lidar_range: float = 10.0
@@ -150,15 +230,14 @@ class Engine:
             agent.position = positions[i]
             world.add_agent(agent)
             self._peds.append(agent)
-        rb = core.behaviors.ORCABehavior()
-        rb.optimal_speed = scene.robot.max_speed
-        rb.horizon = config.horizon
-        rb.safety_margin = config.safety_margin
+        rb = config.robot.behavior_for(scene.robot.max_speed)
         self.robot = ngsim.Agent(
             radius=scene.robot.radius,
             behavior=rb,
             kinematics=core.kinematics.TwoWheelsDifferentialDriveKinematics(
-                max_speed=scene.robot.max_speed, wheel_axis=config.wheel_axis
+                max_speed=scene.robot.max_speed,
+                wheel_axis=config.wheel_axis,
+                max_angular_speed=config.robot.max_angular_speed,
             ),
             state_estimations=[
                 ngsim.state_estimations.BoundedStateEstimation(range=config.robot_sensing_range)
