@@ -139,7 +139,8 @@ def test_weights_matter_where_the_calibrated_score_is_ambiguous():
     flipped = np.array([4.0, 1.5, np.pi])  # same place, people then walk west
     shifted = [truth + np.array([dx, dy, 0.0]) for dx, dy in ((0, 3.0), (0, -2.0), (6.0, 0))]
     poses = np.vstack([truth, flipped, *shifted])
-    mixture = FlowMatchingModel(fm).log_likelihood(poses, obs)
+    # one walker per movement (persistence 1): the score's shape, not its tempering
+    mixture = FlowMatchingModel(fm, persistence=1.0).log_likelihood(poses, obs)
     calibrated = FlowMatchingModel(fm, score="calibrated").log_likelihood(poses, obs)
     assert calibrated[0] - calibrated[1] < 0.5 * (mixture[0] - mixture[1])
     assert np.argmax(mixture) == 0
@@ -165,7 +166,7 @@ def test_watched_empty_cell_scores_lower_than_never_watched():
     obs = np.array([[0.0, 0.0, 1.0, 0.0]])
     poses = [[0.5, 0.5, 0.0], [1.5, 0.5, 0.0], [2.5, 0.5, 0.0], [9.0, 0.5, 0.0]]
     for unwatched in (0.0, -1.0):  # neutral, and the default
-        model = FlowMatchingModel(fm, unwatched=unwatched)
+        model = FlowMatchingModel(fm, unwatched=unwatched, persistence=1.0)
         busy, empty, unseen, off = model.log_likelihood(poses, obs)
         assert empty < unseen == off == unwatched < busy
         assert empty >= np.log(model.floor)  # low but finite
@@ -189,16 +190,16 @@ def test_duplicating_a_group_does_not_sharpen_the_likelihood():
     poses = np.column_stack((rng.uniform(0, 9, 400), rng.uniform(0, 6, 400), rng.normal(0, 1, 400)))
     alone = model.log_likelihood(poses, one)
     together = model.log_likelihood(poses, group)
-    assert model.effective_count(group) == 1.0
+    assert model.effective_count(group) == 1.0 / model.persistence
     # ten people walking together weigh about as much as one, not ten times as much
     assert np.ptp(together) < 1.5 * np.ptp(alone)
-    untempered = FlowMatchingModel(fm, group_radius=0.0)
+    untempered = FlowMatchingModel(fm, group_radius=0.0, persistence=1.0)
     assert untempered.effective_count(group) == 10.0
     assert np.ptp(untempered.log_likelihood(poses, group)) > 5 * np.ptp(alone)
 
 
 def test_effective_count_counts_separate_walkers():
-    model = FlowMatchingModel(corridor_map())
+    model = FlowMatchingModel(corridor_map(), persistence=1.0)
     obs = np.array(
         [
             [0.0, 0.0, 1.0, 0.0],
@@ -208,6 +209,13 @@ def test_effective_count_counts_separate_walkers():
         ]
     )
     assert model.effective_count(obs) == 3.0
+    # a walker keeps its heading for `persistence` seconds: its movements count 1 / that
+    slow = FlowMatchingModel(corridor_map(), persistence=2.0)
+    assert slow.effective_count(obs) == 1.5
+    poses = np.array([[1.0, 1.0, 0.0], [2.0, 3.0, 1.0]])
+    np.testing.assert_allclose(
+        slow.log_likelihood(poses, obs), 0.5 * model.log_likelihood(poses, obs)
+    )
 
 
 @pytest.mark.parametrize(
@@ -220,6 +228,8 @@ def test_effective_count_counts_separate_walkers():
         ({"group_radius": -1.0}, "group_radius"),
         ({"group_speed": np.nan}, "group_speed"),
         ({"min_speed": -0.1}, "min_speed"),
+        ({"persistence": 0.5}, "persistence"),
+        ({"persistence": np.inf}, "persistence"),
         ({"unwatched": 0.5}, "unwatched"),
         ({"unwatched": -5.0}, "unwatched"),
     ],

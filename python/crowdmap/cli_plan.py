@@ -237,14 +237,15 @@ def navigation_command(
     typer.echo(f"{scene.name}, {runs} runs per combination")
     typer.echo(
         f"  {'localizer/planner':30s} {'success':>8s} {'95% CI':>13s} {'#CA':>12s} "
-        f"{'coll.':>5s} {'t.out':>5s} {'time':>6s}"
+        f"{'coll.':>5s} {'t.out':>5s} {'stuck':>5s} {'stops':>5s} {'time':>6s}"
     )
     for key, m in summary.items():
         lo, hi = m["success_ci"]  # type: ignore[misc]
         typer.echo(
             f"  {key:30s} {m['success_rate']:8.2f} {f'[{lo:.2f}, {hi:.2f}]':>13s} "
             f"{m['ca_actions_mean']:6.1f} ({m['ca_actions_std']:4.1f}) {m['collisions']:5d} "
-            f"{m['timeouts']:5d} {m['time_to_goal_mean']:6.1f}"
+            f"{m['timeouts']:5d} {m['stuck']:5d} {m['runs_with_stops']:5d} "
+            f"{m['time_to_goal_mean']:6.1f}"
         )
     typer.echo(f"{out}: " + ", ".join(p.name for p in figures) + ", flowmap.npz, result.json")
 

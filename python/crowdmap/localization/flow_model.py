@@ -35,9 +35,12 @@ x_p + R(theta_p) (x, y), direction phi = theta + theta_p. Three scores, chosen b
 
   Tempering: movements of a group walking together are not independent evidence. The
   batch's movements are linked when their starts are within ``group_radius`` m and their
-  velocities (l cos theta, l sin theta) within ``group_speed`` m/s; n_eff is the number of
-  connected groups (`effective_count`, particle-independent), and the summed log-ratios
-  are multiplied by n_eff / M.
+  velocities (l cos theta, l sin theta) within ``group_speed`` m/s; each connected group
+  counts once. Nor are one walker's successive movements: a tracker reports each person's
+  movement once per 1 s window, but a walker keeps heading and speed for several seconds,
+  so a T-second walk through the map is T movements and about T / ``persistence``
+  independent pieces of evidence. n_eff = groups / ``persistence`` (`effective_count`,
+  particle-independent), and the summed log-ratios are multiplied by n_eff / M.
 
 ``"calibrated"``: each movement's direction against its start cell's nearest mode with the
 paper's q_hat = (pi - theta_m) / pi (`crowdmap.metrics`), scored s = q_hat / E[q_hat],
@@ -126,6 +129,11 @@ class FlowMatchingModel:
     group_radius, group_speed
         ``"mixture"``: movements whose starts are within `group_radius` m and velocities
         within `group_speed` m/s are one group for n_eff (0 for either: n_eff = M).
+    persistence
+        ``"mixture"``: how long a walker keeps its heading and speed, s, >= 1 (the
+        movements' window): each movement counts 1 / persistence (see the module
+        docstring). The default, 4, was chosen among 1, 2 and 4 on the tuning seeds
+        100-109 of the three scenes, never on the seeds the README reports.
     min_speed
         ``"mixture"``: movements slower than this, m/s, are scored by presence only;
         None takes the mapper's ``min_speed`` from the map's metadata (0 if absent).
@@ -145,6 +153,7 @@ class FlowMatchingModel:
         presence_prior: float = 5.0,
         group_radius: float = 1.0,
         group_speed: float = 0.3,
+        persistence: float = 4.0,
         min_speed: float | None = None,
         unwatched: float = -1.0,
     ) -> None:
@@ -160,6 +169,8 @@ class FlowMatchingModel:
         for name, value in (("group_radius", group_radius), ("group_speed", group_speed)):
             if not (np.isfinite(value) and value >= 0):
                 raise InputError(f"{name}: expected a number >= 0, got {value!r}")
+        if not (np.isfinite(persistence) and persistence >= 1):
+            raise InputError(f"persistence: expected a time >= 1 s, got {persistence!r}")
         if not (np.isfinite(presence_prior) and presence_prior > 0):
             raise InputError(f"presence_prior: expected a number > 0, got {presence_prior!r}")
         if min_speed is None:
@@ -175,6 +186,7 @@ class FlowMatchingModel:
         self.presence_prior = float(presence_prior)
         self.group_radius = float(group_radius)
         self.group_speed = float(group_speed)
+        self.persistence = float(persistence)
         self.min_speed = float(min_speed)
         if score == "mixture" and not np.log(self.floor) <= unwatched <= 0.0:
             raise InputError(
@@ -250,7 +262,8 @@ class FlowMatchingModel:
         self._n_modes = np.ascontiguousarray(np.sum(ok, axis=2).astype(np.int64))
 
     def effective_count(self, observations: ArrayLike) -> float:
-        """n_eff of a batch of movements: its number of groups (see the module docstring).
+        """n_eff of a batch of movements: its number of groups over `persistence` (see
+        the module docstring).
 
         Two movements are linked when their starts are within `group_radius` m and their
         velocities (l cos theta, l sin theta) within `group_speed` m/s; a group is a
@@ -265,14 +278,16 @@ class FlowMatchingModel:
         Returns
         -------
         float
-            In [1, M] (0 for M = 0); M when `group_radius` or `group_speed` is 0.
+            In [1, M] / persistence (0 for M = 0); M / persistence when `group_radius`
+            or `group_speed` is 0.
         """
         obs = as_array(observations, "observations", ncols=4)
         m = obs.shape[0]
         if m <= 1 or self.group_radius == 0 or self.group_speed == 0:
-            return float(m)
+            return m / self.persistence
         # single-linkage groups by union-find in the Rust core (numpy took 0.1 ms for 30)
-        return float(_core.flow_group_count(obs, self.group_radius, self.group_speed))
+        groups = _core.flow_group_count(obs, self.group_radius, self.group_speed)
+        return float(groups) / self.persistence
 
     def _neg_log_ref(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         """-log p_ref per observation, NaN for movements scored by presence only (the

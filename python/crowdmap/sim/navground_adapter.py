@@ -239,9 +239,11 @@ class Engine:
                 wheel_axis=config.wheel_axis,
                 max_angular_speed=config.robot.max_angular_speed,
             ),
-            state_estimations=[
-                ngsim.state_estimations.BoundedStateEstimation(range=config.robot_sensing_range)
-            ],
+            # the dummy behaviour senses nothing (navground warns at every step if given
+            # a geometric state estimation it cannot use)
+            state_estimations=[]
+            if config.robot.behavior == "dummy"
+            else [ngsim.state_estimations.BoundedStateEstimation(range=config.robot_sensing_range)],
         )
         self.robot.position = robot_pose[:2]
         self.robot.orientation = float(robot_pose[2])
