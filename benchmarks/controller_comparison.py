@@ -8,8 +8,8 @@ Each variant drives the same tasks through the same crowds (run i: task i mod th
 scene's tasks, crowd seed ``seed + i``) with the true pose and the shortest-path A*
 planner, so that only the reactive layer differs. Variants: today's ORCA as it ran before
 (holonomic planning on a differential drive, no acceleration or turn limits), then every
-navground behaviour with the differential drive's limits (`RobotControl`'s defaults:
-nav2's velocity-smoother limits) and, for ORCA, the effective centre. Prints per scene
+navground behaviour with and without the differential drive's limits (nav2's
+velocity-smoother limits) and, for ORCA, each limit alone and the effective centre. Prints per scene
 and variant the success rate, collisions with people and with geometry, timeouts and the
 mean #CA actions, and writes ``result.json``. The crowd seeds default to 100 onwards,
 not the 0-49 that Table 2 reports.
@@ -32,24 +32,29 @@ from crowdmap.sim.navground_adapter import ROBOT_BEHAVIORS, EngineConfig, RobotC
 from crowdmap.sim.scene import load_scene
 
 SCENES = ("fountain", "canteen", "conference")
-LIMITED = RobotControl()  # the defaults: the drive's limits
+LIMITED = RobotControl()  # the defaults: the drive's limits (and the default behaviour)
 
 
 def variants() -> dict[str, RobotControl]:
     """Name -> robot control of every compared variant."""
-    out = {
-        "orca (unlimited, holonomic)": RobotControl(
-            behavior="orca",
-            effective_center=False,
-            max_angular_speed=math.inf,
-            max_acceleration=math.inf,
-            max_angular_acceleration=math.inf,
-        ),
-        "orca (limits, holonomic)": replace(LIMITED, behavior="orca", effective_center=False),
-    }
+    free = {"max_angular_speed": math.inf, "max_acceleration": math.inf}
+    free["max_angular_acceleration"] = math.inf
+    out = {}
     for b in ROBOT_BEHAVIORS:
-        name = "orca (limits, effective centre)" if b == "orca" else f"{b} (limits)"
-        out[name] = replace(LIMITED, behavior=b, effective_center=b == "orca")
+        limited = replace(LIMITED, behavior=b, effective_center=False)
+        if b == "orca":
+            out["orca (unlimited, holonomic)"] = replace(limited, **free)
+            out["orca (turn limit only, holonomic)"] = replace(
+                limited, max_acceleration=math.inf, max_angular_acceleration=math.inf
+            )
+            out["orca (acceleration limits only, holonomic)"] = replace(
+                limited, max_angular_speed=math.inf
+            )
+            out["orca (limits, holonomic)"] = limited
+            out["orca (limits, effective centre)"] = replace(limited, effective_center=True)
+        else:
+            out[f"{b} (unlimited)"] = replace(limited, **free)
+            out[f"{b} (limits)"] = limited
     return out
 
 
@@ -83,13 +88,21 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
     parser.add_argument("--out", type=Path, default=Path("controller_comparison"))
+    parser.add_argument(
+        "--only", nargs="+", default=None, help="run only the variants whose name contains one"
+    )
     args = parser.parse_args()
+    chosen = {
+        k: v
+        for k, v in variants().items()
+        if args.only is None or any(part in k for part in args.only)
+    }
     # the costmap's flow layer, from a mapping run of a seed other than Table 2's
     flow_maps = {name: mapping_stage(load_scene(name), args.seed + 1000) for name in args.scenes}
     jobs = []
     for name in args.scenes:
         tasks = len(load_scene(name).robot.tasks)
-        for variant, control in variants().items():
+        for variant, control in chosen.items():
             jobs += [(name, variant, i % tasks, args.seed + i, control) for i in range(args.runs)]
     results: dict[str, dict[str, list[dict[str, object]]]] = {}
     with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(flow_maps,)) as pool:

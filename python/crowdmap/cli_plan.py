@@ -12,6 +12,7 @@ import typer
 from tqdm import tqdm
 
 from crowdmap.errors import InputError
+from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.flowmap import FlowMap
 from crowdmap.planning.costmap import Costmap
 from crowdmap.planning.planners import PLANNERS, Plan
@@ -190,7 +191,7 @@ def navigation_command(
     ] = ",".join(PLANNERS),
     mapping_duration: Annotated[
         float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")
-    ] = 300.0,
+    ] = MAPPING_DURATION,
     seed: Annotated[int, typer.Option("--seed", min=0, help="First crowd seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"

@@ -11,6 +11,7 @@ import typer
 from tqdm import tqdm
 
 from crowdmap.errors import InputError
+from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.sim.scene import Scene, builtin_scenes, load_scene
 
 SceneArg = Annotated[
@@ -132,7 +133,7 @@ def mapping_command(
     scene_file: SceneFileOpt = None,
     duration: Annotated[
         float, typer.Option("--duration", min=1.0, help="Mapping stage, simulated s.")
-    ] = 300.0,
+    ] = MAPPING_DURATION,
     testing_window: Annotated[
         float, typer.Option("--testing-window", min=1.0, help="Each testing window, s.")
     ] = 60.0,
@@ -194,7 +195,7 @@ def localization_command(
     ] = 300.0,
     mapping_duration: Annotated[
         float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")
-    ] = 300.0,
+    ] = MAPPING_DURATION,
     seed: SeedOpt = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and result.")] = Path(
         "localization"

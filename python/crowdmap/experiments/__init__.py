@@ -1,1 +1,6 @@
 """The paper's experiments, built on the simulator and the core modules."""
+
+#: The mapping run's default length, s: twice a localization run's 300 s, so that the
+#: map covers the part of the patrol a localization run drives through even when the
+#: crowd slowed the mapping robot down (see the README's mapping experiment).
+MAPPING_DURATION = 600.0

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.flowmap import FlowMap
@@ -48,7 +49,7 @@ class LocalizationConfig:
     ``filter`` every particle filter and ``fusion`` the fused one."""
 
     duration: float = 300.0
-    mapping_duration: float = 300.0
+    mapping_duration: float = MAPPING_DURATION
     filter: FilterConfig = field(default_factory=FilterConfig)
     fusion: Fusion = field(default_factory=Fusion)
     flow_score: str = "mixture"

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from crowdmap._validation import positive
 from crowdmap.baseline_maps import uninformed_map
 from crowdmap.errors import InputError
+from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import Drive
 from crowdmap.flowmap import FlowMap
 from crowdmap.mapper import CrowdMapper
@@ -40,7 +41,7 @@ from crowdmap.sim.scene import Scene
 class MappingConfig:
     """Settings of the mapping experiment (durations in seconds, lengths in metres)."""
 
-    mapping_duration: float = 300.0
+    mapping_duration: float = MAPPING_DURATION
     testing_window: float = 60.0
     testing_windows: int = 2
     eval_every: float = 10.0

@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from scipy import stats
 
 from crowdmap.errors import InputError
+from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.flowmap import FlowMap
@@ -185,7 +186,7 @@ class NavigationConfig:
     goal_tolerance: float = 0.5
     timeout_per_metre: float = 4.0
     min_timeout: float = 60.0
-    mapping_duration: float = 300.0
+    mapping_duration: float = MAPPING_DURATION
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from crowdmap import __version__
 from crowdmap.errors import InputError
+from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.localization import METHODS, LocalizationConfig, run_localization
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.experiments.navigation import NAV_LOCALIZERS, NavigationConfig, run_navigation
@@ -62,7 +63,7 @@ class ReproduceConfig:
 
     scenes: tuple[str, ...] = ("fountain", "canteen", "conference")
     seed: int = 0
-    mapping_duration: float = 300.0
+    mapping_duration: float = MAPPING_DURATION
     testing_windows: int = 2
     localization_seeds: int = 10
     localization_duration: float = 300.0

@@ -68,11 +68,15 @@ class RobotControl:
     behavior
         One of `ROBOT_BEHAVIORS`: ``"orca"`` (van den Berg et al. 2011), ``"hrvo"``
         (Snape et al. 2011), ``"hl"`` (human-like, Guzzi et al. 2013), ``"social_force"``
-        (Helbing & Molnar 1995) or ``"dummy"`` (no avoidance, a reference).
+        (Helbing & Molnar 1995) or ``"dummy"`` (no avoidance, a reference). The default,
+        HL, had the most successes in the densest scene among the behaviours run with
+        the drive's limits, never froze, and the fewest collision-avoidance actions
+        (``benchmarks/controller_comparison.py`` on crowd seeds 100-111, not the
+        reported ones; the README gives the table).
     effective_center
         ORCA only: plan for a point ahead of the wheel axis, navground's handling of a
         non-holonomic robot (otherwise ORCA plans holonomic velocities that the drive
-        can only approximate by turning on the spot).
+        can only approximate by turning on the spot). Off by default: it collided more.
     max_angular_speed
         Turn-rate limit, rad/s (nav2's velocity smoother default, 2.5; the wheels alone
         would allow 2 x speed / axis, 6.1 rad/s).
@@ -85,8 +89,8 @@ class RobotControl:
         Extra clearance kept from people and walls, m.
     """
 
-    behavior: str = "orca"
-    effective_center: bool = True
+    behavior: str = "hl"
+    effective_center: bool = False
     max_angular_speed: float = 2.5
     max_acceleration: float = 2.5
     max_angular_acceleration: float = 3.2
