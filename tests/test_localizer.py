@@ -84,6 +84,22 @@ def test_the_estimate_follows_the_odometry_between_updates():
     assert est.effective_sample_size == pytest.approx(50)
 
 
+def test_a_standing_robot_updates_only_when_asked():
+    config = FilterConfig(n_particles=20, alpha=(0.0,) * 4, init_std=(0.1, 0.1, 0.0))
+    recorder = Recorder()
+    loc = ParticleLocalizer(np.zeros(3), config, flow=recorder)  # type: ignore[arg-type]
+    seen = np.array([[1.0, 0.0, 1.0, 0.0]])
+    for _ in range(5):  # standing still: movements are kept, no update
+        loc.step(np.zeros(3), movements=seen)
+    assert loc.filter.n_updates == 0
+    loc.request_update()
+    loc.step(np.zeros(3), movements=seen)
+    assert loc.filter.n_updates == 1 and len(recorder.calls[0]) == 6
+    loc.step(np.zeros(3), movements=seen)  # a request serves one step
+    assert loc.filter.n_updates == 1
+    DeadReckoning(np.zeros(3)).request_update()  # nothing to update, no error
+
+
 def test_the_factory_builds_every_method_and_names_what_is_missing():
     start = np.zeros(3)
     assert isinstance(make_localizer("odometry", start), DeadReckoning)

@@ -211,6 +211,11 @@ class Localizer(Protocol):
         """The current estimate."""
         ...
 
+    def request_update(self) -> None:
+        """Use the next step's readings even if the robot has not moved (for a robot
+        standing still to relocalize; a no-op for a method without measurements)."""
+        ...
+
 
 class DeadReckoning:
     """The ``odometry`` method: the odometry increments integrated from the start pose."""
@@ -233,6 +238,9 @@ class DeadReckoning:
     def estimate(self) -> Estimate:
         """The integrated pose; no covariance (NaN)."""
         return Estimate(self._pose.copy(), np.full((3, 3), np.nan))
+
+    def request_update(self) -> None:
+        """Nothing to update: dead reckoning has no measurements."""
 
 
 class ParticleLocalizer:

@@ -69,8 +69,9 @@ class RobotControl:
         One of `ROBOT_BEHAVIORS`: ``"orca"`` (van den Berg et al. 2011), ``"hrvo"``
         (Snape et al. 2011), ``"hl"`` (human-like, Guzzi et al. 2013), ``"social_force"``
         (Helbing & Molnar 1995) or ``"dummy"`` (no avoidance, a reference). The default,
-        HL, had the most successes in the densest scene among the behaviours run with
-        the drive's limits, never froze, and the fewest collision-avoidance actions
+        HL, had the most successes in the densest scene of the behaviours that avoid
+        anyone run with the drive's limits, never froze, and the fewest
+        collision-avoidance actions
         (``benchmarks/controller_comparison.py`` on crowd seeds 100-111, not the
         reported ones; the README gives the table).
     effective_center
