@@ -122,8 +122,20 @@ def test_held_out_score_fields():
     assert score.n_observations == 7
     assert score.mean_directions == pytest.approx((1 + 2 + 3) / 3)
     d = score.as_dict()
-    assert set(d) == {"q_hat", "q", "coverage", "n_observations", "mean_directions", "n_slow"}
+    assert set(d) == {
+        "q_hat",
+        "q",
+        "coverage",
+        "n_observations",
+        "mean_directions",
+        "n_slow",
+        "nll",
+        "nll_mapped",
+    }
     assert d["n_observations"] == 7 and d["q"] == score.q
+    obs = np.asarray(OBS, dtype=float)
+    nll = -FM.log_density(obs[:, :2], obs[:, 2], obs[:, 3])
+    assert score.nll == pytest.approx(nll.mean())
 
 
 def test_held_out_score_gamma_and_errors():

@@ -50,7 +50,8 @@ FormatOpt = Annotated[
     Format,
     typer.Option(
         "--format",
-        help="File format: obsmat (ETH/UCY, 8 columns) or fidxy (frame id x y).",
+        help="File format: obsmat (ETH/UCY, 8 columns), fidxy (frame id x y) or atc "
+        "(ATC shopping-centre CSV, 6 or 8 columns).",
     ),
 ]
 FrameRateOpt = Annotated[
@@ -89,6 +90,14 @@ def map_command(
         ),
     ] = None,
     resolution: Annotated[float, typer.Option("--resolution", help="Cell side, m.")] = 1.0,
+    origin: Annotated[
+        str,
+        typer.Option(
+            "--origin",
+            help="X,Y: a point the grid lines pass through, m (-0.5,-0.5 with 1 m cells "
+            "centres cells on integer coordinates, as CLiFF-maps).",
+        ),
+    ] = "0,0",
     max_clusters: Annotated[
         int, typer.Option("--max-clusters", min=1, help="Most flow modes per cell (N_c).")
     ] = 4,
@@ -158,6 +167,7 @@ def map_command(
         check_figure_path(plot)
     mapper = CrowdMapper(
         resolution=resolution,
+        origin=tuple(cli_plan.parse_point(origin, "--origin")),
         max_clusters=max_clusters,
         selection=selection.value,
         wss_threshold=wss_threshold,
@@ -253,11 +263,18 @@ def evaluate_map_command(
     )
     score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt)
     result = {**score.as_dict(), "min_speed": speed_floor}
+    if score.coverage == 0:
+        typer.echo(
+            f"crowdmap: warning: none of the {score.n_observations} movements starts in a "
+            "mapped cell: does the map cover the data (same frame, same units)?",
+            err=True,
+        )
     if as_json:
-        typer.echo(json.dumps(result))
+        typer.echo(json.dumps(cli_plan.strict_json(result)))
         return
     typer.echo(
         f"q_hat {score.q_hat:.3f}   q {score.q:.3f}   coverage {score.coverage:.3f}   "
+        f"nll {score.nll:.3f} (mapped cells {score.nll_mapped:.3f})   "
         f"directions/cell {score.mean_directions:.2f}\n"
         f"{score.n_observations} observations scored, {score.n_slow} slower than "
         f"{speed_floor:g} m/s skipped"

@@ -22,25 +22,29 @@ PlannerOpt = Annotated[
 ]
 
 
-def _strict(value: object) -> object:
+def strict_json(value: object) -> object:
     """`value` with NaN and infinities as None, so that the JSON is strict."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _strict(v) for k, v in value.items()}
+        return {k: strict_json(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_strict(v) for v in value]
+        return [strict_json(v) for v in value]
     return value
 
 
-def _point(text: str, name: str) -> np.ndarray:
+def parse_point(text: str, name: str) -> np.ndarray:
+    """``"X,Y"`` as a (2,) array of finite metres, or an `InputError` naming option `name`."""
     parts = text.split(",")
     try:
         if len(parts) != 2:
             raise ValueError
-        return np.array([float(parts[0]), float(parts[1])])
+        point = np.array([float(parts[0]), float(parts[1])])
     except ValueError:
         raise InputError(f"{name}: expected X,Y in metres (e.g. 4,25), got {text!r}") from None
+    if not np.all(np.isfinite(point)):
+        raise InputError(f"{name}: expected finite X,Y in metres, got {text!r}")
+    return point
 
 
 def _names(text: str, allowed: tuple[str, ...], name: str) -> tuple[str, ...]:
@@ -108,7 +112,7 @@ def plan_command(
     if sum(x is not None for x in (scene, scene_file, ros_map)) > 1:
         raise InputError("give at most one of --scene, --scene-file and --ros-map")
     flow_map = FlowMap.load(map_path)
-    s, g = _point(start, "--start"), _point(goal, "--goal")
+    s, g = parse_point(start, "--start"), parse_point(goal, "--goal")
     radius = 0.2
     occupancy = None
     extent = flow_map.grid.extent
@@ -231,9 +235,9 @@ def navigation_command(
         "summary": summary,
         "records": records,
     }
-    (out / "result.json").write_text(json.dumps(_strict(document), indent=2) + "\n")
+    (out / "result.json").write_text(json.dumps(strict_json(document), indent=2) + "\n")
     if as_json:
-        typer.echo(json.dumps(_strict(summary)))
+        typer.echo(json.dumps(strict_json(summary)))
         return
     typer.echo(f"{scene.name}, {runs} runs per combination")
     typer.echo(

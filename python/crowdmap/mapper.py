@@ -82,7 +82,11 @@ class CrowdMapper:
         (rounded up to whole cells) and observations starting outside the rectangle are
         counted in `n_outside_` and not mapped. If None,
         the map covers whatever it is fed (cells are stored sparsely on a grid anchored at
-        the world origin).
+        `origin`).
+    origin
+        Without `extent`: a point the grid lines pass through, (x, y) metres (default the
+        world origin). ``(-0.5, -0.5)`` with 1 m cells centres the cells on integer
+        coordinates, as CLiFF-maps are.
     max_clusters
         N_c, the largest number of flow modes per cell.
     selection
@@ -148,10 +152,19 @@ class CrowdMapper:
         max_iter: int = 100,
         dt: float = 1.0,
         seed: int = 0,
+        origin: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
         self.extent = None if extent is None else tuple(float(v) for v in extent)
+        anchor = as_array(origin, "origin").reshape(-1)
+        if anchor.shape != (2,):
+            raise InputError(f"origin: expected (x, y), got shape {anchor.shape}")
+        if extent is not None and np.any(anchor != 0):
+            raise InputError("origin: give either an extent or an origin, not both")
+        # the sparse grid's anchor, reduced to within one cell of the world origin
+        x0, y0 = (0.0, 0.0) if extent is not None else np.mod(anchor, self.resolution)
+        self.origin = (float(x0), float(y0))
         self.max_clusters = _int_at_least(max_clusters, 1, "max_clusters")
         if selection not in SELECTIONS:
             raise InputError(
@@ -286,7 +299,7 @@ class CrowdMapper:
         r = _non_negative(radius, "radius", "m")
         sec = _non_negative(seconds, "seconds", "s")
         res = self.resolution
-        x0, y0 = (0.0, 0.0) if self.grid is None else self.grid.origin
+        x0, y0 = self.origin if self.grid is None else self.grid.origin
         cols = np.arange(
             np.ceil((c[0] - r - x0) / res - 0.5), np.floor((c[0] + r - x0) / res - 0.5) + 1
         )
@@ -343,7 +356,7 @@ class CrowdMapper:
         if pts.shape[0] == 0:
             return self
         res = self.resolution
-        x0, y0 = (0.0, 0.0) if self.grid is None else self.grid.origin
+        x0, y0 = self.origin if self.grid is None else self.grid.origin
         lo = np.floor((pts.min(axis=0) - (x0, y0)) / res).astype(np.int64)
         hi = np.floor((pts.max(axis=0) - (x0, y0)) / res).astype(np.int64)
         rr, cc = np.meshgrid(
@@ -379,7 +392,7 @@ class CrowdMapper:
         self, xy: NDArray[np.float64]
     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
         if self.grid is None:
-            rows, cols = cell_indices(xy, (0.0, 0.0), self.resolution)
+            rows, cols = cell_indices(xy, self.origin, self.resolution)
             return rows, cols, np.ones(xy.shape[0], dtype=bool)
         rows, cols, inside = self.grid.cell_of(xy)
         # The grid is rounded up to whole cells; the extent itself is what counts.
@@ -444,15 +457,16 @@ class CrowdMapper:
         keys = np.array(list(self._cells) + list(self._coverage), dtype=np.int64)
         (r0, c0), (r1, c1) = keys.min(axis=0), keys.max(axis=0)
         res = self.resolution
-        return Grid((c0 * res, r0 * res), res, (int(r1 - r0 + 1), int(c1 - c0 + 1)))
+        x0, y0 = self.origin
+        return Grid((x0 + c0 * res, y0 + r0 * res), res, (int(r1 - r0 + 1), int(c1 - c0 + 1)))
 
     def _grid_offset(self, grid: Grid) -> tuple[int, int]:
         """Index of `grid`'s cell (0, 0) among the mapper's cell keys."""
         if self.grid is not None:
             return 0, 0
         return (
-            round(grid.origin[1] / self.resolution),
-            round(grid.origin[0] / self.resolution),
+            round((grid.origin[1] - self.origin[1]) / self.resolution),
+            round((grid.origin[0] - self.origin[0]) / self.resolution),
         )
 
     def _cluster_dirty(self) -> None:
@@ -495,6 +509,7 @@ class CrowdMapper:
             "crowdmap_mapper": {
                 "resolution": self.resolution,
                 "extent": None if self.extent is None else [float(v) for v in self.extent],
+                "origin": list(self.origin),
                 "max_clusters": self.max_clusters,
                 "selection": self.selection,
                 "wss_threshold": self.wss_threshold,

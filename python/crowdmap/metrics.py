@@ -98,6 +98,12 @@ class HeldOutScore:
         Mean number of directions over the map's cells that have any.
     n_slow
         Observations left out for being slower than ``min_speed``.
+    nll
+        Mean negative log density of the scored observations' (speed, direction) under
+        the map (`FlowMap.log_density`, nats per (m/s rad)); movements in cells without
+        modes get the map's fallback density, so every map is scored on every movement.
+    nll_mapped
+        The same over the observations in cells with modes (NaN if none).
     """
 
     q_hat: float
@@ -106,6 +112,8 @@ class HeldOutScore:
     n_observations: int
     mean_directions: float
     n_slow: int = 0
+    nll: float = float("nan")
+    nll_mapped: float = float("nan")
 
     def as_dict(self) -> dict[str, float | int]:
         """The scores as a plain dict (for JSON)."""
@@ -119,7 +127,8 @@ def held_out_score(
     min_speed: float = 0.0,
     dt: float = 1.0,
 ) -> HeldOutScore:
-    """Mean q_hat, q and coverage of `observations` against `flow_map` (see `flow_match`).
+    """Mean q_hat, q, coverage and negative log-likelihood of `observations` against
+    `flow_map` (see `flow_match` and `HeldOutScore`).
 
     Parameters
     ----------
@@ -142,6 +151,7 @@ def held_out_score(
     if q.size == 0:
         raise InputError("observations: nothing to score (no held-out observations)")
     dirs = flow_map.n_modes
+    nll = -flow_map.log_density(obs[:, :2], obs[:, 2] / dt, obs[:, 3])
     return HeldOutScore(
         q_hat=float(q_hat.mean()),
         q=float(q.mean()),
@@ -149,6 +159,8 @@ def held_out_score(
         n_observations=int(q.size),
         mean_directions=float(dirs[dirs > 0].mean()) if np.any(dirs > 0) else 0.0,
         n_slow=int(slow.sum()),
+        nll=float(nll.mean()),
+        nll_mapped=float(nll[n > 0].mean()) if np.any(n > 0) else float("nan"),
     )
 
 

@@ -5,15 +5,16 @@ from __future__ import annotations
 from os import PathLike
 from pathlib import Path
 
+from crowdmap.datasets.atc import read_atc
 from crowdmap.datasets.fidxy import read_fidxy
 from crowdmap.datasets.obsmat import read_obsmat
 from crowdmap.errors import InputError, file_error
 from crowdmap.tracks import Tracks
 
 #: Formats `read_tracks` understands.
-FORMATS = ("obsmat", "fidxy")
+FORMATS = ("obsmat", "fidxy", "atc")
 
-__all__ = ["FORMATS", "read_fidxy", "read_obsmat", "read_tracks"]
+__all__ = ["FORMATS", "read_atc", "read_fidxy", "read_obsmat", "read_tracks"]
 
 
 def read_tracks(
@@ -26,10 +27,11 @@ def read_tracks(
     path
         The file (for ``obsmat``, also a folder holding ``obsmat.txt``).
     format
-        ``"obsmat"`` (ETH/UCY 8 columns) or ``"fidxy"`` (``frame id x y``).
+        ``"obsmat"`` (ETH/UCY 8 columns), ``"fidxy"`` (``frame id x y``) or ``"atc"``
+        (the ATC shopping-centre CSV, `read_atc`).
     frame_rate
         Frame numbers per second, Hz. Optional for ``obsmat`` (default 25), required for
-        ``fidxy``.
+        ``fidxy``, refused for ``atc`` (its time is in seconds).
 
     Raises
     ------
@@ -43,6 +45,12 @@ def read_tracks(
         raise file_error(p, None, "no such file or folder")
     if format == "obsmat":
         return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
+    if format == "atc":
+        if frame_rate is not None:
+            raise InputError(f"{p}: the atc format's time is in seconds; drop the frame rate")
+        if p.is_dir():
+            raise file_error(p, None, "is a folder; expected an ATC CSV file")
+        return read_atc(p)
     if frame_rate is None:
         raise InputError(
             f"{p}: the fidxy format has no fixed time step; give the frame rate (Hz) explicitly"

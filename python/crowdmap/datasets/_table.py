@@ -14,9 +14,13 @@ from crowdmap.tracks import Tracks
 MAX_MEDIAN_SPEED = 3.0  # m/s
 
 
-def read_table(path: Path, ncols: int, what: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Parse `path` as rows of exactly `ncols` finite numbers.
+def read_table(
+    path: Path, ncols: int | tuple[int, ...], what: str, delimiter: str | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Parse `path` as rows of exactly `ncols` finite numbers (one of `ncols`, if a tuple;
+    every row as many as the first).
 
+    Fields are separated by whitespace, or by `delimiter` (surrounding spaces ignored).
     Blank lines and lines starting with ``#`` are skipped.
 
     Returns
@@ -37,14 +41,18 @@ def read_table(path: Path, ncols: int, what: str) -> tuple[NDArray[np.float64], 
         raise file_error(path, None, f"expected a text file ({what})") from None
     except OSError as exc:
         raise file_error(path, None, f"cannot read ({exc.strerror}); expected {what}") from None
+    allowed = (ncols,) if isinstance(ncols, int) else tuple(ncols)
     rows: list[list[float]] = []
     lines: list[int] = []
     for number, line in enumerate(text.splitlines(), start=1):
-        fields = line.split()
-        if not fields or fields[0].startswith("#"):
+        if not line.strip() or line.lstrip().startswith("#"):
             continue
-        if len(fields) != ncols:
-            raise file_error(path, number, f"expected {ncols} columns ({what}), got {len(fields)}")
+        fields = line.split() if delimiter is None else [f.strip() for f in line.split(delimiter)]
+        if len(fields) not in allowed or (rows and len(fields) != len(rows[0])):
+            expected = len(rows[0]) if rows else " or ".join(map(str, allowed))
+            raise file_error(
+                path, number, f"expected {expected} columns ({what}), got {len(fields)}"
+            )
         try:
             values = [float(f) for f in fields]
         except ValueError:

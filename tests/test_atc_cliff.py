@@ -1,0 +1,180 @@
+"""ATC tracks in, CLiFF-maps in and out, held-out NLL, and a grid that can match CLiFF's."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _cli import crowdmap
+from crowdmap import CrowdMapper
+from crowdmap.cliff import EIGEN_FLOOR, CliffMap, write_cliff
+from crowdmap.datasets import read_tracks
+from crowdmap.errors import InputError
+from crowdmap.metrics import held_out_score
+
+ATC = Path(__file__).resolve().parents[2] / "shared" / "data" / "atc"
+needs_atc = pytest.mark.skipif(
+    not (ATC / "tracks").is_dir(), reason=f"the ATC data are not at {ATC} (../shared absent)"
+)
+
+
+def _atc_rows(path: Path, rows: list[str]) -> Path:
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_atc_reader_reads_both_layouts_in_metres(tmp_path: Path) -> None:
+    six = _atc_rows(
+        tmp_path / "six.csv",
+        ["100.0,7,1.0,2.0,1.0,0.0", "101.0,7,2.0,2.0,1.0,0.0", "100.5,8,0.0,0.0,0.5,1.5"],
+    )
+    eight = _atc_rows(
+        tmp_path / "eight.csv",
+        ["100.0,7,1000,2000,1700,1000,0,0", "101.0,7,2000,2000,1700,1000,0,0"],
+    )
+    a, b = read_tracks(six, "atc"), read_tracks(eight, "atc")
+    assert np.allclose(b.xy, [[1.0, 2.0], [2.0, 2.0]])  # millimetres -> metres
+    assert np.allclose(a.xy[a.id == 7], b.xy) and np.allclose(a.t[a.id == 7], [0.0, 1.0])
+    assert a.t[a.id == 8][0] == pytest.approx(0.5)  # seconds since the first row
+
+
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        (["100,7,1,2,1,0", "101,7,2,2"], r"bad\.csv:2: expected 6 columns"),
+        (["100,7,1,2,1,0,0"], r"bad\.csv:1: expected 6 or 8 columns"),
+        (["100,7,1,nan,1,0"], r"bad\.csv:1: expected finite numbers"),
+        (["101,7,1,2,1,0", "100,7,2,2,1,0"], r"bad\.csv:2: time goes backwards"),
+        (["100,7,1,2,1,0", "100,7,1,2,1,0"], r"bad\.csv:2: time goes backwards or repeats"),
+    ],
+)
+def test_atc_reader_names_the_line(tmp_path: Path, rows: list[str], message: str) -> None:
+    with pytest.raises(InputError, match=message):
+        read_tracks(_atc_rows(tmp_path / "bad.csv", rows), "atc")
+    with pytest.raises(InputError, match="drop the frame rate"):
+        read_tracks(_atc_rows(tmp_path / "ok.csv", ["1,1,0,0,1,0"]), "atc", frame_rate=2.0)
+
+
+def _cliff(tmp_path: Path, rows: list[str]) -> Path:
+    path = tmp_path / "map.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_cliff_density_integrates_to_one_and_wraps(tmp_path: Path) -> None:
+    path = _cliff(
+        tmp_path,
+        [
+            "0,0,1.0,3.0,0.04,0.01,0.01,0.3,0.7,10",  # a wide one near +pi: wraps
+            "0,0,0.5,-1.0,0.02,0.0,0.0,0.05,0.3,10",
+            "1,0,1.2,0.0,0.05,0.0,0.0,0.1,1.0,5",
+        ],
+    )
+    m = CliffMap.read(path)
+    speed = np.linspace(0.0, 4.0, 401)
+    angle = np.linspace(-np.pi, np.pi, 400, endpoint=False)
+    s, a = (g.ravel() for g in np.meshgrid(speed, angle))
+    for centre in ((0.0, 0.0), (1.2, -0.3)):  # (1.2, -0.3) is in the cell of (1, 0)
+        xy = np.repeat([centre], s.size, axis=0)
+        total = (
+            np.exp(m.log_density(xy, s, a)).sum() * (speed[1] - speed[0]) * (angle[1] - angle[0])
+        )
+        assert total == pytest.approx(1.0, abs=2e-3)
+    # the same direction in another 2 pi range has the same density
+    one = m.log_density([[0.0, 0.0]], [1.0], [3.0])
+    assert m.log_density([[0.0, 0.0]], [1.0], [3.0 - 2 * np.pi]) == pytest.approx(one)
+    # one component alone: a normal density, by hand (the +-2 pi terms are negligible)
+    ds, da = 0.1, 0.2
+    expect = -np.log(2 * np.pi) - 0.5 * np.log(0.05 * 0.1) - 0.5 * (ds**2 / 0.05 + da**2 / 0.1)
+    assert m.log_density([[1.0, 0.0]], [1.3], [0.2]) == pytest.approx(expect, abs=1e-6)
+    assert m.mapped([[0.2, 0.1], [5.0, 5.0]]).tolist() == [True, False]
+    off = m.log_density([[5.0, 5.0]], [1.0], [0.0])  # fallback: finite, direction uniform
+    assert np.isfinite(off) and off == pytest.approx(m.log_density([[5.0, 5.0]], [1.0], [2.0]))
+
+
+def test_cliff_reader_repairs_rounding_and_refuses_nonsense(tmp_path: Path) -> None:
+    m = CliffMap.read(
+        _cliff(
+            tmp_path,
+            [
+                "0,0,1.0,0.0,0.01464,0.02027,0.02027,0.02806,0.6,5",  # det < 0 by rounding
+                "1,0,1.0,0.0,0,0,0,0,0.5,5",  # all zero
+            ],
+        )
+    )
+    assert m.n_repaired == 2 and m.n_renormalised == 2  # 0.6 and 0.5: both rescaled
+    assert np.all(np.linalg.eigvalsh(m.covariance) >= EIGEN_FLOOR * (1 - 1e-9))
+    assert m.weight.tolist() == [1.0, 1.0]
+    for rows, message in (
+        (["0,0,1,0,0.1,0.01,0.02,0.1,1,5"], r"map\.csv:1: expected a symmetric covariance"),
+        (["0,0,1,0,-0.1,0,0,0.1,1,5"], r"map\.csv:1: expected a symmetric covariance"),
+        (["0,0,1,0,0.1,0,0,0.1,-1,5"], r"map\.csv:1: expected a weight >= 0"),
+        (["0,0,1,0,0.1,0,0,0.1,1"], r"map\.csv:1: expected 10 columns"),
+    ):
+        with pytest.raises(InputError, match=message):
+            CliffMap.read(_cliff(tmp_path, rows))
+
+
+def test_a_crowdmap_map_written_as_cliff_reads_back_with_its_modes(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    east = np.column_stack(
+        (rng.uniform(0, 3, (300, 2)), rng.normal(1.2, 0.1, 300), rng.normal(0, 0.2, 300))
+    )
+    fm = CrowdMapper(origin=(-0.5, -0.5), seed=0).partial_fit(east).flow_map()
+    back = CliffMap.read(write_cliff(fm, tmp_path / "out.csv"))
+    assert np.allclose(back.center % 1.0, 0.0)  # centred on integers, CLiFF's grid
+    assert np.all(np.abs(back.mean[:, 1]) < 0.2) and np.allclose(back.mean[:, 0], 1.2, atol=0.1)
+    assert not (tmp_path / "out.csv.part").exists()
+    # both densities agree on where the mass is: east scores far above west
+    xy = np.array([[1.0, 1.0], [1.0, 1.0]])
+    for dens in (
+        back.log_density(xy, [1.2, 1.2], [0.0, np.pi]),
+        fm.log_density(xy, [1.2, 1.2], [0.0, np.pi]),
+    ):
+        assert dens[0] > dens[1] + 5
+
+
+def test_held_out_nll_and_the_grid_origin() -> None:
+    rng = np.random.default_rng(0)
+    obs = np.column_stack(
+        (rng.uniform(-3, 3, (500, 2)), rng.normal(1.0, 0.1, 500), rng.normal(0, 0.1, 500))
+    )
+    fm = CrowdMapper(origin=(-0.5, -0.5), seed=0).partial_fit(obs).flow_map()
+    assert fm.grid.origin == (-3.5, -3.5)  # lines through half-integers
+    assert fm.meta["crowdmap_mapper"]["origin"] == [0.5, 0.5]
+    good = held_out_score(fm, obs)
+    flipped = obs.copy()
+    flipped[:, 3] += np.pi
+    bad = held_out_score(fm, flipped)
+    assert good.nll < bad.nll - 3 and good.nll == pytest.approx(good.nll_mapped, abs=0.5)
+    with pytest.raises(InputError, match="origin: give either an extent or an origin"):
+        CrowdMapper(extent=(0, 0, 5, 5), origin=(0.5, 0.5))
+
+
+@needs_atc
+def test_map_and_evaluate_an_atc_hour_on_cliffs_grid(tmp_path: Path) -> None:
+    out = tmp_path / "atc.npz"
+    train, test = ATC / "tracks/atc-1024-10_train.csv", ATC / "tracks/atc-1024-10_test.csv"
+    res = crowdmap("map", train, "--format", "atc", "--origin=-0.5,-0.5", "--out", out)
+    assert res.returncode == 0, res.stderr
+    res = crowdmap("evaluate-map", out, test, "--format", "atc", "--json")
+    assert res.returncode == 0, res.stderr
+    score = json.loads(res.stdout)
+    assert score["coverage"] > 0.9 and 0 < score["nll"] < 5 and score["q"] > 0.5
+    cliff = CliffMap.read(ATC / "cliff_online/atc_1024_10_11.csv")
+    assert np.allclose(cliff.center % 1.0, 0.0)
+    res = crowdmap("map", train, "--format", "atc", "--origin", "1,nan", "--out", out)
+    assert res.returncode == 2 and "--origin: expected finite X,Y" in res.stderr
+
+
+def test_evaluate_map_warns_when_the_map_misses_the_data(tmp_path: Path) -> None:
+    rows = [f"{t},1,{100 + t},0,1,0" for t in range(10)]
+    data = _atc_rows(tmp_path / "far.csv", rows)
+    rng = np.random.default_rng(1)
+    near = np.column_stack((rng.uniform(0, 3, (100, 2)), np.ones(100), np.zeros(100)))
+    CrowdMapper(seed=0).partial_fit(near).flow_map().save(tmp_path / "m.npz")
+    res = crowdmap("evaluate-map", tmp_path / "m.npz", data, "--format", "atc", "--json")
+    assert res.returncode == 0 and "none of the 9 movements starts in a mapped cell" in res.stderr
+    assert json.loads(res.stdout)["nll_mapped"] is None  # strict JSON: no NaN
