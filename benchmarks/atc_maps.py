@@ -8,7 +8,9 @@ For each hour H with train and test tracks, crowdmap maps (1 m cells centred on 
 coordinates, CLiFF's grid) from the train tracks of hour H alone and of every available
 hour up to H, and every map, with the online CLiFF-map published after hour H (which has
 seen hours 9..H), scores the same held-out movements: the 1 s displacements of hour H's
-test tracks (x, y at the start; speed = distance / 1 s; direction). Movements slower
+test tracks (x, y at the start; speed = distance / 1 s; direction). The maps fed every
+hour so far are also built with exponential forgetting (``--half-lives``, default 30 and
+60 minutes; each file's time is taken from the start of its hour). Movements slower
 than 0.2 m/s are left out as crowdmap's mapper leaves them out (its density is that of
 moving people); the NLL of every movement, slow ones included, is printed too. Printed
 per map: mean NLL of the moving movements (nats per (m/s rad); outside a map's cells its
@@ -62,6 +64,12 @@ def main() -> None:
     here = Path(__file__).resolve().parents[1]
     parser.add_argument("root", nargs="?", type=Path, default=here.parent / "shared/data/atc")
     parser.add_argument("--out", type=Path, default=Path("atc_maps"))
+    parser.add_argument(
+        "--half-lives",
+        type=lambda text: [float(v) for v in text.split(",")],
+        default=[1800.0, 3600.0],
+        help="comma-separated forgetting half-lives, s, for the maps fed every hour so far",
+    )
     args = parser.parse_args()
     hours = sorted(
         int(m.group(1))
@@ -74,22 +82,26 @@ def main() -> None:
     train = {h: read_tracks(args.root / f"tracks/atc-1024-{h}_train.csv", "atc") for h in hours}
     results: dict[str, dict[str, dict[str, float]]] = {}
     print(
-        f"{'hour':>4s} {'map':28s} {'NLL':>7s} {'NLL both':>9s} {'median':>7s} "
+        f"{'hour':>4s} {'map':44s} {'NLL':>7s} {'NLL both':>9s} {'median':>7s} "
         f"{'NLL all':>8s} {'in map':>7s} {'q_hat':>6s} {'q':>6s}"
     )
     for h in hours:
         test = read_tracks(args.root / f"tracks/atc-1024-{h}_test.csv", "atc")
         every = observations_from_tracks(test, dt=1.0)
         obs = every[every[:, 2] >= MIN_SPEED]
-        feeds = {f"crowdmap, hour {h}": [h]}
+        feeds: dict[str, tuple[list[int], float | None]] = {f"crowdmap, hour {h}": ([h], None)}
         earlier = [g for g in hours if g <= h]
         if len(earlier) > 1:
-            feeds[f"crowdmap, hours {earlier[0]}-{h}"] = earlier
+            feeds[f"crowdmap, hours {earlier[0]}-{h}"] = (earlier, None)
+            for half in args.half_lives:
+                feeds[f"crowdmap, {earlier[0]}-{h}, half-life {half / 60:g} min"] = (earlier, half)
         maps: dict[str, FlowMap] = {}
-        for name, fed in feeds.items():
-            mapper = CrowdMapper(resolution=1.0, origin=(-0.5, -0.5), seed=0)
+        for name, (fed, half_life) in feeds.items():
+            mapper = CrowdMapper(resolution=1.0, origin=(-0.5, -0.5), seed=0, half_life=half_life)
             for g in fed:
-                mapper.partial_fit(observations_from_tracks(train[g], dt=1.0), source=str(g))
+                obs_g, t_g = observations_from_tracks(train[g], dt=1.0, return_time=True)
+                # each file's time starts at its first row, just after the hour began
+                mapper.partial_fit(obs_g, source=str(g), time=g * 3600.0 + t_g)
             maps[name] = mapper.flow_map()
         cliff_path = args.root / f"cliff_online/atc_1024_{h}_{h + 1}.csv"
         cliff = CliffMap.read(cliff_path) if cliff_path.is_file() else None
@@ -128,7 +140,7 @@ def main() -> None:
         for name, s in rows:
             results[str(h)][name] = s
             print(
-                f"{h:4d} {name:28s} {s['nll']:7.3f} {s['nll_both']:9.3f} {s['nll_median']:7.3f} "
+                f"{h:4d} {name:44s} {s['nll']:7.3f} {s['nll_both']:9.3f} {s['nll_median']:7.3f} "
                 f"{s['nll_all_speeds']:8.3f} {s['in_map']:7.3f} {s['q_hat']:6.3f} {s['q']:6.3f}",
                 flush=True,
             )

@@ -634,3 +634,35 @@ def test_select_k_bic_prefers_separated_clusters():
     wss = np.array([[400.0, 0.5, 0.499, 0.498], [0.5, 0.499, 0.498, 0.497]])
     chosen = mapper_module.select_k(wss, np.array([100, 100]), "bic")
     assert chosen.tolist() == [2, 1]
+
+
+def test_forgetting_fades_old_flows_and_does_not_depend_on_chunks():
+    rng = np.random.default_rng(5)
+
+    def stream(angle: float, n: int) -> np.ndarray:
+        return np.column_stack(
+            (rng.uniform(0, 2, (n, 2)), rng.normal(1.2, 0.05, n), rng.normal(angle, 0.1, n))
+        )
+
+    east, west = stream(0.0, 400), stream(np.pi, 40)  # a quiet cell's later, fewer walkers
+    t_east, t_west = np.linspace(0, 100, 400), np.linspace(7200, 7300, 40)
+    obs, times = np.vstack((east, west)), np.concatenate((t_east, t_west))
+
+    def directions(mapper: CrowdMapper) -> set[int]:
+        fm = mapper.flow_map()
+        a = fm.mode_angle[~np.isnan(fm.mode_angle)]
+        return {int(round(abs(float(x)) / np.pi)) for x in a}  # 0: east, 1: west
+
+    assert directions(CrowdMapper(seed=0).fit(obs)) == {0, 1}  # everything, equally
+    forgetful = CrowdMapper(seed=0, half_life=600.0).fit(obs, time=times)
+    assert directions(forgetful) == {1}  # two hours later, twelve half-lives: east is gone
+    chunked = CrowdMapper(seed=0, half_life=600.0)
+    for part in np.array_split(np.arange(len(obs)), 7):
+        chunked.partial_fit(obs[part], time=times[part])
+    a, b = forgetful.flow_map(), chunked.flow_map()
+    np.testing.assert_array_equal(a.mode_angle, b.mode_angle)
+    assert forgetful.flow_map().meta["crowdmap_mapper"]["half_life"] == 600.0
+    with pytest.raises(InputError, match="time: a mapper with half_life needs"):
+        CrowdMapper(half_life=600.0).partial_fit(obs)
+    with pytest.raises(InputError, match="half_life: expected a time > 0 s"):
+        CrowdMapper(half_life=0.0)

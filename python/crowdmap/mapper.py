@@ -64,6 +64,7 @@ class _Cell:
 
     priority: NDArray[np.uint64] = field(default_factory=lambda: np.empty(0, np.uint64))
     velocity: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
+    time: NDArray[np.float64] = field(default_factory=lambda: np.empty(0))  # NaN: unknown
     count: int = 0
     dirty: bool = True
     # angle, speed, weight, count, kappa, speed std
@@ -83,6 +84,14 @@ class CrowdMapper:
         counted in `n_outside_` and not mapped. If None,
         the map covers whatever it is fed (cells are stored sparsely on a grid anchored at
         `origin`).
+    half_life
+        Exponential forgetting, s (None, the default: none). An observation of age a
+        counts with weight 2^(-a / half_life) against the newest time fed: each cell's
+        bounded sample is drawn with those weights (time-biased bottom-k sampling), and
+        at clustering a sample of age a is kept with probability 2^(-a / half_life)
+        (deterministic, from its seed), so old flows fade in busy and quiet cells alike.
+        `partial_fit` then needs the observations' times. `cell_count` still counts
+        every observation ever fed.
     origin
         Without `extent`: a point the grid lines pass through, (x, y) metres (default the
         world origin). ``(-0.5, -0.5)`` with 1 m cells centres the cells on integer
@@ -153,6 +162,7 @@ class CrowdMapper:
         dt: float = 1.0,
         seed: int = 0,
         origin: tuple[float, float] = (0.0, 0.0),
+        half_life: float | None = None,
     ) -> None:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
@@ -190,6 +200,9 @@ class CrowdMapper:
         self.n_init = _int_at_least(n_init, 1, "n_init")
         self.max_iter = _int_at_least(max_iter, 1, "max_iter")
         self.dt = positive(dt, "dt")
+        if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
+            raise InputError(f"half_life: expected a time > 0 s or None, got {half_life!r}")
+        self.half_life = None if half_life is None else float(half_life)
         self.seed = _int_at_least(seed, 0, "seed")
         if self.seed >= 2**64:
             raise InputError(f"seed: expected an integer in [0, 2**64), got {seed!r}")
@@ -204,15 +217,23 @@ class CrowdMapper:
         self.n_outside_ = 0
         self.n_slow_ = 0
         self.sources_: list[str] = []
+        self.time_ = -np.inf  # the newest observation time fed (forgetting's clock)
 
     # ---------------------------------------------------------------- feeding
 
-    def fit(self, observations: ArrayLike, source: str | None = None) -> CrowdMapper:
+    def fit(
+        self, observations: ArrayLike, source: str | None = None, time: ArrayLike | None = None
+    ) -> CrowdMapper:
         """Forget everything, then `partial_fit` all `observations` at once."""
         self._reset()
-        return self.partial_fit(observations, source)
+        return self.partial_fit(observations, source, time)
 
-    def partial_fit(self, observations: ArrayLike, source: str | None = None) -> CrowdMapper:
+    def partial_fit(
+        self,
+        observations: ArrayLike,
+        source: str | None = None,
+        time: ArrayLike | None = None,
+    ) -> CrowdMapper:
         """Add observations to the map's cells.
 
         Parameters
@@ -221,6 +242,9 @@ class CrowdMapper:
             Shape (N, 4): [x, y, l, theta], world frame, metres and radians.
         source
             Optional name of where they came from, recorded in the map's metadata.
+        time
+            Each observation's time, s, shape (N,) or one time for all; required with
+            `half_life` (for `observations_from_tracks`' windows, its ``return_time``).
 
         Returns
         -------
@@ -230,6 +254,16 @@ class CrowdMapper:
         obs = as_array(observations, "observations", ncols=4)
         if np.any(obs[:, 2] < 0):
             raise InputError("observations: column l (distance walked) must be >= 0")
+        if time is None:
+            if self.half_life is not None:
+                raise InputError("time: a mapper with half_life needs the observations' times")
+            when = np.full(obs.shape[0], np.nan)
+        else:
+            when = np.broadcast_to(as_array(time, "time"), (obs.shape[0],)).astype(np.float64)
+        if when.size and self.half_life is not None and np.nanmax(when) > self.time_:
+            self.time_ = float(np.nanmax(when))
+            for cell in self._cells.values():  # every sample aged: re-thin at clustering
+                cell.dirty = True
         if source is not None and source not in self.sources_:
             self.sources_.append(source)
         index = self.n_observations_ + np.arange(obs.shape[0], dtype=np.uint64)
@@ -241,7 +275,7 @@ class CrowdMapper:
         rows, cols, inside = self._cell_index(obs[:, :2])
         self.n_outside_ += int(np.count_nonzero(~inside))
         obs, rows, cols = obs[inside], rows[inside], cols[inside]
-        priority, slow = priority[inside], slow[inside]
+        priority, slow, when = priority[inside], slow[inside], when[inside]
         if obs.shape[0] == 0:
             return self
 
@@ -264,12 +298,33 @@ class CrowdMapper:
                 continue
             prio = np.concatenate((cell.priority, priority[members]))
             vel = np.concatenate((cell.velocity, velocity[members]))
+            times = np.concatenate((cell.time, when[members]))
             # Bottom-k sampling: the `cap` smallest priorities are a uniform sample without
-            # replacement, and the same whichever chunks the observations came in.
-            pick = np.argsort(prio, kind="stable")[:cap]
-            cell.priority, cell.velocity = prio[pick], vel[pick]
+            # replacement, and the same whichever chunks the observations came in. With
+            # forgetting, the keys are exponential clocks of rate 2^(t / half_life), whose
+            # bottom k is a sample weighted by recency (Efraimidis and Spirakis 2006).
+            keys = prio if self.half_life is None else self._time_keys(prio, times)
+            pick = np.argsort(keys, kind="stable")[:cap]
+            cell.priority, cell.velocity, cell.time = prio[pick], vel[pick], times[pick]
             cell.dirty = True
         return self
+
+    def _time_keys(
+        self, priority: NDArray[np.uint64], time: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """log of an exponential clock per sample: ln(-ln u) - t ln 2 / half_life, with u
+        the sample's uniform priority (smaller is kept first, newer is smaller)."""
+        assert self.half_life is not None
+        u = (priority.astype(np.float64) + 0.5) / 2.0**64
+        return np.log(-np.log(u)) - time * (np.log(2.0) / self.half_life)
+
+    def _kept(self, cell: _Cell) -> NDArray[np.float64]:
+        """The cell's sample velocities that survive forgetting (all without it)."""
+        if self.half_life is None:
+            return cell.velocity
+        age = self.time_ - cell.time
+        v = (_splitmix64(cell.priority).astype(np.float64) + 0.5) / 2.0**64
+        return cell.velocity[v < np.exp2(-age / self.half_life)]
 
     # --------------------------------------------------------------- coverage
 
@@ -475,10 +530,11 @@ class CrowdMapper:
             cell = self._cells[key]
             cell.dirty = False
             cell.modes = None
-        busy = [key for key in dirty if self._cells[key].velocity.shape[0] >= self.min_observations]
+        kept = {key: self._kept(self._cells[key]) for key in dirty}
+        busy = [key for key in dirty if kept[key].shape[0] >= self.min_observations]
         if not busy:
             return
-        samples = [self._cells[key].velocity for key in busy]
+        samples = [kept[key] for key in busy]
         offsets = np.zeros(len(busy) + 1, dtype=np.int64)
         offsets[1:] = np.cumsum([s.shape[0] for s in samples])
         keys = np.array(busy, dtype=np.int64)
@@ -510,6 +566,7 @@ class CrowdMapper:
                 "resolution": self.resolution,
                 "extent": None if self.extent is None else [float(v) for v in self.extent],
                 "origin": list(self.origin),
+                "half_life": self.half_life,
                 "max_clusters": self.max_clusters,
                 "selection": self.selection,
                 "wss_threshold": self.wss_threshold,

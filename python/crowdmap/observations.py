@@ -8,6 +8,8 @@ direction of the displacement (radians, (-pi, pi]). Arrays of observations have 
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -23,13 +25,37 @@ COLUMNS = ("x", "y", "l", "theta")
 _TIME_EPS = 1e-9
 
 
+@overload
+def observations_from_tracks(
+    tracks: Tracks,
+    dt: float = ...,
+    stride: float | None = ...,
+    start: float | None = ...,
+    until: float | None = ...,
+    return_time: Literal[False] = ...,
+) -> NDArray[np.float64]: ...
+
+
+@overload
+def observations_from_tracks(
+    tracks: Tracks,
+    dt: float = ...,
+    stride: float | None = ...,
+    start: float | None = ...,
+    until: float | None = ...,
+    *,
+    return_time: Literal[True],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+
+
 def observations_from_tracks(
     tracks: Tracks,
     dt: float = 1.0,
     stride: float | None = None,
     start: float | None = None,
     until: float | None = None,
-) -> NDArray[np.float64]:
+    return_time: bool = False,
+) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Build observations [x, y, l, theta] from tracks by linear interpolation.
 
     Windows start at each track's first sample and every `stride` seconds after it; a window
@@ -50,17 +76,22 @@ def observations_from_tracks(
         Keep only windows starting at t >= `start` and t < `until`, seconds (the times of
         `tracks`); None means unbounded.
 
+    return_time
+        Also return each window's start time.
+
     Returns
     -------
     ndarray, shape (N, 4)
         Columns x, y (metres, window start), l (metres walked in `dt`), theta (rad).
         Ordered by track id, then start time. A window with l = 0 has theta = 0.
+    ndarray, shape (N,)
+        With `return_time`: each window's start, s (the times of `tracks`).
     """
     dt = positive(dt, "dt")
     stride = dt if stride is None else positive(stride, "stride")
     lo = -np.inf if start is None else float(start)
     hi = np.inf if until is None else float(until)
-    out = []
+    out, starts = [], []
     for _, t, xy in tracks.split():
         if t[-1] - t[0] < dt - _TIME_EPS:
             continue
@@ -74,11 +105,12 @@ def observations_from_tracks(
         p1 = np.column_stack((np.interp(t1, t, xy[:, 0]), np.interp(t1, t, xy[:, 1])))
         d = p1 - p0
         out.append(np.column_stack((p0, np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0]))))
+        starts.append(t0)
     if not out:
-        return np.empty((0, 4))
+        return (np.empty((0, 4)), np.empty(0)) if return_time else np.empty((0, 4))
     obs = np.concatenate(out)
     obs[:, 3] = wrap_angle(obs[:, 3])
-    return obs
+    return (obs, np.concatenate(starts)) if return_time else obs
 
 
 def local_view(
