@@ -666,3 +666,15 @@ def test_forgetting_fades_old_flows_and_does_not_depend_on_chunks():
         CrowdMapper(half_life=600.0).partial_fit(obs)
     with pytest.raises(InputError, match="half_life: expected a time > 0 s"):
         CrowdMapper(half_life=0.0)
+
+
+def test_a_map_too_big_for_memory_is_refused_before_it_is_built():
+    with pytest.raises(InputError, match=r"resolution \(--resolution\): 0.001 m cells make"):
+        CrowdMapper(resolution=0.001, extent=(0, 0, 100, 100))
+    rng = np.random.default_rng(0)
+    spread = np.column_stack((rng.uniform(0, 50, (200, 2)), np.ones(200), np.zeros(200)))
+    mapper = CrowdMapper(resolution=0.001).partial_fit(spread)  # sparse: cheap so far
+    with pytest.raises(InputError, match="above the 2 GB limit"):
+        mapper.flow_map()
+    with pytest.raises(InputError, match="above the 2 GB limit"):
+        mapper.watch_hull(spread[:, :2], 1.0)

@@ -56,6 +56,8 @@ from crowdmap.tracks import Tracks
 SELECTIONS = ("mean", "paper", "bic")
 #: Direction models `CrowdMapper` accepts for ``directions``.
 DIRECTIONS = ("continuous", "8")
+#: Largest map `CrowdMapper.flow_map` builds, bytes of its arrays (bounds the memory).
+MAX_MAP_BYTES = 2e9
 
 
 @dataclass
@@ -167,6 +169,9 @@ class CrowdMapper:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
         self.extent = None if extent is None else tuple(float(v) for v in extent)
+        self.max_clusters = _int_at_least(max_clusters, 1, "max_clusters")
+        if self.grid is not None:
+            self._check_size(self.grid.shape)
         anchor = as_array(origin, "origin").reshape(-1)
         if anchor.shape != (2,):
             raise InputError(f"origin: expected (x, y), got shape {anchor.shape}")
@@ -414,6 +419,7 @@ class CrowdMapper:
         x0, y0 = self.origin if self.grid is None else self.grid.origin
         lo = np.floor((pts.min(axis=0) - (x0, y0)) / res).astype(np.int64)
         hi = np.floor((pts.max(axis=0) - (x0, y0)) / res).astype(np.int64)
+        self._check_size((int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1)))
         rr, cc = np.meshgrid(
             np.arange(lo[1], hi[1] + 1), np.arange(lo[0], hi[0] + 1), indexing="ij"
         )
@@ -478,6 +484,7 @@ class CrowdMapper:
             )
         self._cluster_dirty()
         grid = self.grid or self._bounding_grid()
+        self._check_size(grid.shape)
         rows, cols = grid.shape
         k = self.max_clusters
         angle = np.full((rows, cols, k), np.nan)
@@ -506,6 +513,17 @@ class CrowdMapper:
         return FlowMap(
             grid, angle, speed, weight, count, cell_count, self._meta(), kappa, speed_std, coverage
         )
+
+    def _check_size(self, shape: tuple[int, int]) -> None:
+        """Refuse a map whose arrays would exceed `MAX_MAP_BYTES`, before allocating."""
+        cells = shape[0] * shape[1]
+        size = cells * (6 * self.max_clusters + 2) * 8  # six (K,) layers, count, coverage
+        if size > MAX_MAP_BYTES:
+            raise InputError(
+                f"resolution (--resolution): {self.resolution:g} m cells make a "
+                f"{shape[0]} x {shape[1]} map of {size / 1e9:.1f} GB, above the "
+                f"{MAX_MAP_BYTES / 1e9:g} GB limit; use coarser cells or a smaller extent"
+            )
 
     def _bounding_grid(self) -> Grid:
         # watched cells count too: a cell watched long with nobody in it is information
