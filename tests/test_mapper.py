@@ -678,3 +678,16 @@ def test_a_map_too_big_for_memory_is_refused_before_it_is_built():
         mapper.flow_map()
     with pytest.raises(InputError, match="above the 2 GB limit"):
         mapper.watch_hull(spread[:, :2], 1.0)
+
+
+def test_median_mode_direction_is_the_members_circular_median():
+    rng = np.random.default_rng(3)
+    # one cell: most walk due east, a few at +60 degrees pull the mean up, not the median
+    angles = np.concatenate((rng.normal(0.0, 0.02, 40), np.full(12, np.pi / 3)))
+    obs = np.column_stack((np.full((52, 2), 0.5), np.full(52, 1.2), angles))
+    kw = {"max_clusters": 1, "seed": 0}
+    mean = CrowdMapper(**kw).fit(obs).flow_map().mode_angle[0, 0, 0]
+    median = CrowdMapper(mode_direction="median", **kw).fit(obs).flow_map().mode_angle[0, 0, 0]
+    assert mean > 0.15 and abs(median) < 0.05
+    with pytest.raises(InputError, match="mode_direction: expected one of mean, median"):
+        CrowdMapper(mode_direction="mode")

@@ -56,6 +56,8 @@ from crowdmap.tracks import Tracks
 SELECTIONS = ("mean", "paper", "bic")
 #: Direction models `CrowdMapper` accepts for ``directions``.
 DIRECTIONS = ("continuous", "8")
+#: How `CrowdMapper` places a mode's direction (``mode_direction``).
+MODE_DIRECTIONS = ("mean", "median")
 #: Largest map `CrowdMapper.flow_map` builds, bytes of its arrays (bounds the memory).
 MAX_MAP_BYTES = 2e9
 
@@ -86,6 +88,12 @@ class CrowdMapper:
         counted in `n_outside_` and not mapped. If None,
         the map covers whatever it is fed (cells are stored sparsely on a grid anchored at
         `origin`).
+    mode_direction
+        ``"mean"`` (default): a mode's direction is that of its K-means centre, the mean
+        velocity of its members; ``"median"``: the circular median of its members'
+        directions. q̂ falls linearly with the angle to the direction, so the median is the
+        direction with the highest mean q̂ over the members, and one odd walker cannot pull
+        it; the mean can point between two flows that one mode has to cover.
     half_life
         Exponential forgetting, s (None, the default: none). An observation of age a
         counts with weight 2^(-a / half_life) against the newest time fed: each cell's
@@ -165,6 +173,7 @@ class CrowdMapper:
         seed: int = 0,
         origin: tuple[float, float] = (0.0, 0.0),
         half_life: float | None = None,
+        mode_direction: str = "mean",
     ) -> None:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
@@ -205,6 +214,12 @@ class CrowdMapper:
         self.n_init = _int_at_least(n_init, 1, "n_init")
         self.max_iter = _int_at_least(max_iter, 1, "max_iter")
         self.dt = positive(dt, "dt")
+        if mode_direction not in MODE_DIRECTIONS:
+            raise InputError(
+                f"mode_direction: expected one of {', '.join(MODE_DIRECTIONS)}, "
+                f"got {mode_direction!r}"
+            )
+        self.mode_direction = mode_direction
         if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
             raise InputError(f"half_life: expected a time > 0 s or None, got {half_life!r}")
         self.half_life = None if half_life is None else float(half_life)
@@ -574,6 +589,8 @@ class CrowdMapper:
             *modes, labels = _modes(
                 centers[i, k - 1, :k], counts[i, k - 1, :k], mean_speed[i, k - 1, :k], velocity
             )
+            if self.mode_direction == "median":
+                modes[0] = _median_directions(velocity, labels, modes[0])
             if self.directions == "8":
                 *modes, labels = _snap_to_eight(*modes, labels)
             self._cells[key].modes = (*modes, *_spreads(velocity, labels, modes[0]))
@@ -585,6 +602,7 @@ class CrowdMapper:
                 "extent": None if self.extent is None else [float(v) for v in self.extent],
                 "origin": list(self.origin),
                 "half_life": self.half_life,
+                "mode_direction": self.mode_direction,
                 "max_clusters": self.max_clusters,
                 "selection": self.selection,
                 "wss_threshold": self.wss_threshold,
@@ -682,6 +700,22 @@ def _modes(
     d2 = np.sum((velocity[:, None, :] - centers[None, :, :]) ** 2, axis=2)
     labels = np.argmin(d2, axis=1)
     return angle[order], mean_speed[order], weight[order], counts[order], labels
+
+
+def _median_directions(
+    velocity: NDArray[np.float64], labels: NDArray[np.int64], angle: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Per mode, the circular median of its members' directions: the member direction
+    with the smallest summed absolute angle to the others (`angle` where a mode has no
+    members)."""
+    direction = np.arctan2(velocity[:, 1], velocity[:, 0])
+    out = angle.copy()
+    for j in range(angle.size):
+        a = direction[labels == j]
+        if a.size:
+            cost = np.abs(wrap_angle(a[:, None] - a[None, :])).sum(axis=1)
+            out[j] = a[int(np.argmin(cost))]
+    return out
 
 
 def _spreads(
