@@ -102,3 +102,35 @@ def test_experiment_localization_json_keys(tmp_path):
     assert out["odometry"]["rmse"] < 0.5  # 5 s of calibrated odometry drifts centimetres
     for name in ("trajectories.png", "error_vs_time.png", "error_vs_people.png", "result.json"):
         assert (tmp_path / name).exists()
+
+
+def test_version_and_short_help():
+    import crowdmap as package
+
+    for flag in ("--version", "-V"):
+        res = crowdmap(flag)
+        assert res.returncode == 0 and res.stdout.strip() == f"crowdmap {package.__version__}"
+    res = crowdmap("-h")
+    assert res.returncode == 0 and "Usage:" in res.stdout and "COMMAND" in res.stdout
+    res = crowdmap("map", "-h")
+    assert res.returncode == 0 and "--resolution" in res.stdout
+
+
+def test_ctrl_c_exits_130_without_a_traceback(monkeypatch, capsys):
+    import crowdmap.cli as cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "app", interrupted)
+    with pytest.raises(SystemExit) as exc:
+        cli.main()
+    assert exc.value.code == 130
+    assert capsys.readouterr().err.strip() == "crowdmap: interrupted"
+
+
+def test_the_localization_package_exports_its_building_blocks():
+    from crowdmap.localization import FilterConfig, ParticleFilter, make_localizer
+
+    loc = make_localizer("odometry", np.zeros(3), FilterConfig())
+    assert ParticleFilter(10, (0.0,) * 4).n_particles == 10 and loc.estimate.pose.shape == (3,)

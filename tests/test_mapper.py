@@ -651,7 +651,7 @@ def test_forgetting_fades_old_flows_and_does_not_depend_on_chunks():
     def directions(mapper: CrowdMapper) -> set[int]:
         fm = mapper.flow_map()
         a = fm.mode_angle[~np.isnan(fm.mode_angle)]
-        return {int(round(abs(float(x)) / np.pi)) for x in a}  # 0: east, 1: west
+        return {round(abs(float(x)) / np.pi) for x in a}  # 0: east, 1: west
 
     assert directions(CrowdMapper(seed=0).fit(obs)) == {0, 1}  # everything, equally
     forgetful = CrowdMapper(seed=0, half_life=600.0).fit(obs, time=times)

@@ -5,6 +5,8 @@ The pipeline: pedestrian `Tracks` -> observations ``(N, 4)`` [x, y, l, theta]
 `crowdmap.metrics`).
 """
 
+from importlib.metadata import version as _version
+
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
 from crowdmap.grid import Grid
@@ -12,7 +14,7 @@ from crowdmap.mapper import CrowdMapper
 from crowdmap.observations import local_view, observations_from_tracks
 from crowdmap.tracks import Tracks
 
-__version__ = "0.1.0"
+__version__ = _version("crowdmap")  # the package metadata, from Cargo.toml
 
 __all__ = [
     "CrowdMapper",

@@ -36,7 +36,33 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from crowdmap import __version__
+
+        typer.echo(f"crowdmap {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            "-V",
+            callback=_print_version,
+            is_eager=True,
+            help="Print the version and exit.",
+        ),
+    ] = False,
+) -> None:
+    """Crowd-flow maps from pedestrian tracks and simulated crowds: build, score, plot."""
+
 
 DataArg = Annotated[
     list[Path] | None,
@@ -352,6 +378,9 @@ def main() -> None:
         )
         typer.echo(f"crowdmap: error: {message}", err=True)
         sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("crowdmap: interrupted", err=True)
+        sys.exit(130)  # 128 + SIGINT, the shell's convention
 
 
 if __name__ == "__main__":

@@ -13,3 +13,32 @@ them.
 - `lidar_model`: the lidar likelihood field of a static occupancy grid (the AMCL
   baseline), leaving out beams that end on tracked people, with beam skipping.
 """
+
+from crowdmap.localization.flow_model import FlowMatchingModel
+from crowdmap.localization.lidar_model import LikelihoodFieldModel
+from crowdmap.localization.localizer import (
+    METHODS,
+    DeadReckoning,
+    FilterConfig,
+    Fusion,
+    Localizer,
+    ParticleLocalizer,
+    make_localizer,
+    odometry_increment,
+)
+from crowdmap.localization.particle_filter import Estimate, ParticleFilter
+
+__all__ = [
+    "METHODS",
+    "DeadReckoning",
+    "Estimate",
+    "FilterConfig",
+    "FlowMatchingModel",
+    "Fusion",
+    "LikelihoodFieldModel",
+    "Localizer",
+    "ParticleFilter",
+    "ParticleLocalizer",
+    "make_localizer",
+    "odometry_increment",
+]
