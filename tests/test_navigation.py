@@ -241,3 +241,18 @@ def test_plan_and_navigation_commands(tmp_path) -> None:
     assert res.returncode == 1 and json.loads(res.stdout)["found"] is False
     res = crowdmap("experiment", "navigation", "fountain", "--planners", "dijkstra", "--out", "x")
     assert res.returncode == 2 and "--planners: expected a comma-separated list" in res.stderr
+
+
+def test_intervals_match_scipy_and_the_textbook():
+    from crowdmap.experiments.navigation import mean_interval
+
+    # Wilson by hand for 45 of 50: centre (p + z²/2n) / (1 + z²/n), half-width as usual
+    z, n, p = 1.959964, 50, 0.9
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert wilson_interval(45, 50) == pytest.approx((centre - half, centre + half))
+    assert wilson_interval(10, 10)[1] == 1.0 and math.isnan(wilson_interval(0, 0)[0])
+    lo, hi = mean_interval(np.array([1.0, 2.0, 3.0, 4.0]))
+    half = 3.182446 * np.std([1, 2, 3, 4], ddof=1) / 2  # t(0.975, 3) s / sqrt(4)
+    assert (lo, hi) == pytest.approx((2.5 - half, 2.5 + half))
+    assert mean_interval(np.array([2.0, 2.0])) == (2.0, 2.0)

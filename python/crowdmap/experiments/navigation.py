@@ -495,13 +495,13 @@ def run_experiment(
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate."""
+    """95 % Wilson score interval of a success rate (scipy's `binomtest`; `z` sets the
+    confidence level, 1.96 for 95 %)."""
     if n == 0:
         return (math.nan, math.nan)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    level = 2 * stats.norm.cdf(z) - 1
+    ci = stats.binomtest(successes, n).proportion_ci(confidence_level=level, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def mean_interval(values: NDArray[np.float64]) -> tuple[float, float]:
@@ -509,8 +509,10 @@ def mean_interval(values: NDArray[np.float64]) -> tuple[float, float]:
     v = np.asarray(values, dtype=np.float64)
     if len(v) < 2:
         return (math.nan, math.nan)
-    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
-    return (float(v.mean()) - half, float(v.mean()) + half)
+    if np.all(v == v[0]):  # no spread: scipy's interval would be NaN
+        return (float(v[0]), float(v[0]))
+    lo, hi = stats.t.interval(0.95, len(v) - 1, loc=v.mean(), scale=stats.sem(v))
+    return (float(lo), float(hi))
 
 
 def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import logsumexp
 
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
@@ -360,7 +361,7 @@ class ParticleFilter:
         old = ~fresh if mixed else slice(None)
         w = _normalised(self.log_weights[old])
         per_obs = ll[old] / max(int(n_observations), 1)
-        log_avg = _logsumexp(per_obs + np.log(np.maximum(w, 1e-300)))
+        log_avg = float(logsumexp(per_obs + np.log(np.maximum(w, 1e-300))))
         avg = float(np.exp(np.clip(log_avg, -700.0, 700.0)))
         if self.recovery:
             self.w_slow = (
@@ -493,8 +494,3 @@ class ParticleFilter:
 def _normalised(log_weights: NDArray[np.float64]) -> NDArray[np.float64]:
     w = np.exp(log_weights - log_weights.max())
     return w / w.sum()
-
-
-def _logsumexp(values: NDArray[np.float64]) -> float:
-    m = float(values.max())
-    return m + float(np.log(np.sum(np.exp(values - m))))
