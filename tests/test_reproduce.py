@@ -122,6 +122,28 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     for line in report.splitlines():
         if line.startswith("!["):
             assert (tmp_path / line.split("(")[1].rstrip(")")).exists(), line
+    assert "quick run" not in report
+    store = ResultStore(reference / "results.sqlite", TINY.hash, TINY.to_json())
+    quick = write_report(store, TINY, tmp_path / "quick", quick=True).read_text()
+    store.close()
+    assert "(quick run:" in quick.splitlines()[0]
+    verdicts = [line for line in quick.splitlines() if line.startswith("- ") and "*" in line]
+    assert verdicts and all(line.startswith("- (quick run) ") for line in verdicts)
+    # a sweep this small separates nothing: no verdict is called
+    assert not any(": agree" in v or ": disagree" in v for v in verdicts)
+
+
+def test_verdicts_are_called_only_where_intervals_separate() -> None:
+    from crowdmap.experiments.report import _interval_verdict, _mse_verdict
+
+    assert _mse_verdict((0.5, 0.1, 10), (3.0, 0.5, 10)) == "agree"
+    assert _mse_verdict((3.0, 0.5, 10), (0.5, 0.1, 10)) == "disagree"
+    assert _mse_verdict((0.5, 1.0, 10), (0.9, 1.0, 10)) == "undecided"
+    assert _mse_verdict((0.5, 0.0, 1), (3.0, 0.0, 1)) == "undecided"  # one seed: no spread
+    assert _interval_verdict((0.8, 0.95), (0.4, 0.7), higher=True) == "agree"
+    assert _interval_verdict((0.5, 0.9), (0.4, 0.7), higher=True) == "undecided"
+    assert _interval_verdict((10.0, 20.0), (25.0, 30.0), higher=False) == "agree"
+    assert _interval_verdict((float("nan"),) * 2, (0.0, 1.0), higher=True) == "undecided"
 
 
 def test_other_config_is_refused_unless_forced(reference: Path, tmp_path: Path) -> None:

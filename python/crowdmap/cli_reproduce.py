@@ -81,7 +81,7 @@ def reproduce_command(
     store = run_sweep(
         config, out, backend.value, workers, force, progress=lambda line: typer.echo(line, err=True)
     )
-    report = write_report(store, config, out)
+    report = write_report(store, config, out, quick=quick)
     store.close()
     typer.echo(f"{report} ({(time.monotonic() - start) / 60:.1f} min)")
 

@@ -515,11 +515,17 @@ def mean_interval(values: NDArray[np.float64]) -> tuple[float, float]:
     return (float(lo), float(hi))
 
 
+def _clipped_at_zero(interval: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = interval
+    return (max(0.0, lo) if math.isfinite(lo) else lo, hi)
+
+
 def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
     """Table 2 and companions, keyed ``"<localizer>/<planner>"``.
 
     Per key: ``runs``, ``success_rate`` and ``success_ci`` (Wilson 95 %),
-    ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %), ``collisions``
+    ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %, clipped at 0),
+    ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
     ``stuck``, ``localizer_failed``, ``no_path``, ``runs_with_stops`` (runs in which the
     robot stopped to relocalize), ``stops_mean``, ``stopped_time_mean``,
@@ -547,7 +553,8 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
             "success_ci": wilson_interval(len(ok), n),
             "ca_actions_mean": float(ca.mean()),
             "ca_actions_std": float(ca.std(ddof=1)) if n > 1 else 0.0,
-            "ca_actions_ci": mean_interval(ca),
+            # a count cannot be negative: the t interval is clipped at 0
+            "ca_actions_ci": _clipped_at_zero(mean_interval(ca)),
             "collisions": sum(x.startswith("collision") for x in reasons),
             "collisions_people": reasons.count("collision-pedestrian"),
             "collisions_geometry": sum(

@@ -29,8 +29,14 @@ from crowdmap.experiments.sweep import ReproduceConfig
 _COLOURS = {"odometry": "0.5", "amcl": "tab:red", "crowd": "tab:blue", "fused": "tab:green"}
 
 
-def write_report(store: ResultStore, config: ReproduceConfig, out: Path) -> Path:
-    """Write ``out/report.md`` and ``out/figures/*.png``; returns the report's path."""
+def write_report(
+    store: ResultStore, config: ReproduceConfig, out: Path, quick: bool = False
+) -> Path:
+    """Write ``out/report.md`` and ``out/figures/*.png``; returns the report's path.
+
+    With `quick` (``crowdmap reproduce --quick``) the title and every verdict say that the
+    report comes from the short sweep.
+    """
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     eps = store.episodes()
@@ -40,8 +46,11 @@ def write_report(store: ResultStore, config: ReproduceConfig, out: Path) -> Path
     for e in ok:
         by_kind[e.kind].append(e)
     cpu = sum(e.wall_time for e in eps)
+    title = "# crowdmap reproduction report"
+    if quick:
+        title += " (quick run: few seeds and short episodes, not the paper's evaluation)"
     lines = [
-        "# crowdmap reproduction report",
+        title,
         "",
         f"Configuration `{config.hash}` (crowdmap {config.as_dict()['crowdmap_version']}); "
         f"results file `{store.path.name}`: {len(ok)} episodes ok, {len(errors)} failed, "
@@ -56,7 +65,7 @@ def write_report(store: ResultStore, config: ReproduceConfig, out: Path) -> Path
     table2 = _navigation(by_kind["navigation"], figures)
     lines += table2[0]
     lines += _replay(by_kind["replay"])
-    lines += _conclusions(table1[1], table2[1])
+    lines += _conclusions(table1[1], table2[1], quick)
     if errors:
         lines += ["## Failed episodes", ""]
         for e in errors:
@@ -157,13 +166,13 @@ def _mapping(eps: list[StoredEpisode], figures: Path) -> list[str]:
 
 def _localization(
     eps: list[StoredEpisode], figures: Path
-) -> tuple[list[str], dict[str, dict[str, tuple[float, float]]]]:
+) -> tuple[list[str], dict[str, dict[str, tuple[float, float, int]]]]:
     if not eps:
         return [], {}
     from matplotlib.figure import Figure
 
     scenes = sorted({e.scene for e in eps})
-    table: dict[str, dict[str, tuple[float, float]]] = {}
+    table: dict[str, dict[str, tuple[float, float, int]]] = {}
     lines = [
         "## Table 1: localization",
         "",
@@ -181,7 +190,7 @@ def _localization(
         for m in METHODS:
             mse = np.array([r[m]["mse"] for r in rows])
             sd = float(mse.std(ddof=1)) if len(mse) > 1 else 0.0
-            table[scene][m] = (float(mse.mean()), sd)
+            table[scene][m] = (float(mse.mean()), sd, len(mse))
             paper = PAPER_MSE.get(scene, {}).get(m)
             ref = f" [{paper:.3f}]" if paper is not None else ""
             cells.append(f"{mse.mean():.3f} ± {sd:.3f}{ref}")
@@ -223,10 +232,11 @@ def _navigation(
         "## Table 2: navigation",
         "",
         "Success rate with its 95 % Wilson interval and #CA actions per run as mean (std) "
-        "with the 95 % t interval of the mean, beside the paper's (its Table 2; it has no "
-        "true-pose row). Runs end at the goal, a collision (people/geometry), the timeout, "
-        "or stuck (not 0.5 m moved in 30 s); 'stopped' counts the runs in which the robot "
-        "stopped to relocalize because its localizer was unsure.",
+        "with the 95 % t interval of the mean (clipped at 0), beside the paper's (its "
+        "Table 2; it has no true-pose row). Runs end at the goal, a collision "
+        "(people/geometry), the timeout, or stuck (not 0.5 m moved in 30 s); 'stopped' "
+        "counts the runs in which the robot stopped to relocalize because its localizer was "
+        "unsure.",
         "",
         "| scene | localizer/planner | runs | success | 95 % CI | paper | #CA mean (std) "
         "| 95 % CI | paper #CA | collisions (people/geometry) | timeouts | stuck | stopped "
@@ -286,23 +296,39 @@ def _replay(eps: list[StoredEpisode]) -> list[str]:
 
 
 def _conclusions(
-    table1: dict[str, dict[str, tuple[float, float]]],
+    table1: dict[str, dict[str, tuple[float, float, int]]],
     table2: dict[str, dict[str, dict[str, Any]]],
+    quick: bool = False,
 ) -> list[str]:
+    """Verdicts on the paper's claims. A comparison is called only where it is clear: two
+    MSEs whose difference exceeds 1.96 times its standard error (over seeds), success
+    rates whose Wilson intervals do not overlap, #CA means whose t intervals do not
+    overlap; otherwise it is "undecided"."""
+    tag = "(quick run) " if quick else ""
     lines = ["## Where we agree and disagree with the paper", ""]
+    if quick:
+        lines += [
+            "These verdicts come from the quick run's few seeds and runs; most comparisons "
+            "are undecided at that size. Run `crowdmap reproduce` for the real ones.",
+            "",
+        ]
     for scene, row in sorted(table1.items()):
-        crowd, odo, amcl = row["crowd"][0], row["odometry"][0], row["amcl"][0]
+        crowd, odo, amcl = row["crowd"], row["odometry"], row["amcl"]
         lines.append(
-            f"- {scene}, *CrowdLocalizer beats odometry*: "
-            f"{'agree' if crowd < odo else 'disagree'} (MSE {crowd:.3f} vs {odo:.3f} m²); "
-            f"*beats AMCL*: {'yes' if crowd < amcl else 'no'} ({crowd:.3f} vs {amcl:.3f})."
+            f"- {tag}{scene}, *CrowdLocalizer beats odometry*: "
+            f"{_mse_verdict(crowd, odo)} (MSE {crowd[0]:.3f} vs {odo[0]:.3f} m²); "
+            f"*beats AMCL*: {_mse_verdict(crowd, amcl, yes='yes', no='no')} "
+            f"({crowd[0]:.3f} vs {amcl[0]:.3f})."
         )
     if len(table1) > 1:
-        amcl = {s: r["amcl"][0] for s, r in table1.items()}
-        worst = max(amcl, key=amcl.get)  # type: ignore[arg-type]
+        amcl_mse = {s: r["amcl"][0] for s, r in table1.items()}
+        worst = max(amcl_mse, key=amcl_mse.get)  # type: ignore[arg-type]
+        others = [table1[s]["amcl"] for s in table1 if s != worst]
+        clear = all(_mse_verdict(table1[worst]["amcl"], o) == "disagree" for o in others)
+        verdict = ("agree" if worst == "fountain" else "disagree") if clear else "undecided"
         lines.append(
-            f"- *AMCL degrades in the densest scene (fountain)*: "
-            f"{'agree' if worst == 'fountain' else 'disagree'} (AMCL is worst in {worst})."
+            f"- {tag}*AMCL degrades in the densest scene (fountain)*: {verdict} (AMCL is "
+            f"worst in {worst}{'' if clear else ', within the seeds spread of another scene'})."
         )
     for scene, summary in sorted(table2.items()):
         for loc in sorted({k.split("/")[0] for k in summary}):
@@ -312,25 +338,45 @@ def _conclusions(
             cp = rows.pop("crowdplanner")
             best_s = max(rows, key=lambda p: rows[p]["success_rate"])
             best_ca = min(rows, key=lambda p: rows[p]["ca_actions_mean"])
-            s_other, ca_other = rows[best_s]["success_rate"], rows[best_ca]["ca_actions_mean"]
+            other_s, other_ca = rows[best_s], rows[best_ca]
             lines.append(
-                f"- {scene}, {loc}: *CrowdPlanner succeeds most*: "
-                f"{_verdict(cp['success_rate'], s_other, higher=True)} (CrowdPlanner "
-                f"{cp['success_rate']:.2f}, best other {best_s} {s_other:.2f}); *fewest #CA "
-                f"actions*: {_verdict(cp['ca_actions_mean'], ca_other, higher=False)} "
+                f"- {tag}{scene}, {loc}: *CrowdPlanner succeeds most*: "
+                f"{_interval_verdict(cp['success_ci'], other_s['success_ci'], True)} "
+                f"(CrowdPlanner {cp['success_rate']:.2f}, best other {best_s} "
+                f"{other_s['success_rate']:.2f}); *fewest #CA actions*: "
+                f"{_interval_verdict(cp['ca_actions_ci'], other_ca['ca_actions_ci'], False)} "
                 f"(CrowdPlanner {cp['ca_actions_mean']:.1f}, fewest other {best_ca} "
-                f"{ca_other:.1f})."
+                f"{other_ca['ca_actions_mean']:.1f})."
             )
     if len(lines) == 2:
         lines.append("- (no localization or navigation results in this file)")
     return [*lines, ""]
 
 
-def _verdict(ours: float, best_other: float, higher: bool) -> str:
-    """``agree`` if CrowdPlanner beats the best other planner, ``tie`` if equal."""
-    if ours == best_other:
-        return "tie"
-    return "agree" if (ours > best_other) == higher else "disagree"
+def _mse_verdict(
+    ours: tuple[float, float, int],
+    other: tuple[float, float, int],
+    yes: str = "agree",
+    no: str = "disagree",
+) -> str:
+    """`yes` if our mean MSE is lower than the other's by more than 1.96 standard errors
+    of the difference, `no` if higher by as much, else ``undecided``."""
+    se = math.sqrt(ours[1] ** 2 / max(ours[2], 1) + other[1] ** 2 / max(other[2], 1))
+    if ours[2] < 2 or other[2] < 2 or abs(ours[0] - other[0]) <= 1.96 * se:
+        return "undecided"
+    return yes if ours[0] < other[0] else no
+
+
+def _interval_verdict(ours: tuple[float, float], other: tuple[float, float], higher: bool) -> str:
+    """``agree`` if CrowdPlanner's interval lies wholly on the better side of the other's,
+    ``disagree`` if wholly on the worse side, else ``undecided``."""
+    if not all(math.isfinite(v) for v in (*ours, *other)):
+        return "undecided"
+    if ours[0] > other[1]:
+        return "agree" if higher else "disagree"
+    if ours[1] < other[0]:
+        return "disagree" if higher else "agree"
+    return "undecided"
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
