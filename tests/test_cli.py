@@ -119,7 +119,7 @@ def test_version_and_short_help():
 def test_ctrl_c_exits_130_without_a_traceback(monkeypatch, capsys):
     import crowdmap.cli as cli
 
-    def interrupted() -> None:
+    def interrupted(**kwargs: object) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "app", interrupted)
@@ -134,3 +134,16 @@ def test_the_localization_package_exports_its_building_blocks():
 
     loc = make_localizer("odometry", np.zeros(3), FilterConfig())
     assert ParticleFilter(10, (0.0,) * 4).n_particles == 10 and loc.estimate.pose.shape == (3,)
+
+
+def test_usage_errors_are_one_line_naming_the_option():
+    for args, option in (
+        (["map", "--max-clusters", "0"], "'--max-clusters'"),
+        (["map", "--format", "nope"], "'--format'"),
+        (["map", "--bogus"], "--bogus"),
+    ):
+        res = crowdmap(*args)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+        assert res.stderr.startswith("crowdmap: error: ") and option in res.stderr
+    res = crowdmap("map", "--out", Path(__file__).parent)  # a folder, not a file
+    assert res.returncode == 2 and "is a folder; expected a file name" in res.stderr

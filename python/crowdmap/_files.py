@@ -58,6 +58,8 @@ def read_npz(
     except InputError:
         raise
     except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
+        if "pickle" in str(exc):  # numpy's guess for bytes that are no .npz or .npy
+            raise file_error(p, None, f"not a {what}: not an .npz archive") from None
         raise file_error(p, None, f"not a readable .npz {what} ({exc})") from None
 
 

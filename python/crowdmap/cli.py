@@ -368,8 +368,22 @@ cli_reproduce.register(app)
 
 def main() -> None:
     """Entry point of the ``crowdmap`` script."""
+    # typer carries its own copy of click; its usage errors are not importable from typer
+    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+
     try:
-        app()
+        try:
+            code = app(standalone_mode=False)
+        except NoArgsIsHelpError as exc:
+            exc.show()  # the command's help
+            sys.exit(exc.exit_code)
+        except UsageError as exc:  # a bad option or value: in the one error style
+            hint = f"{exc.ctx.command_path} -h" if exc.ctx is not None else "crowdmap -h"
+            typer.echo(f"crowdmap: error: {exc.format_message()} (see {hint})", err=True)
+            sys.exit(2)
+        except typer.Abort:
+            raise KeyboardInterrupt from None
+        sys.exit(code if isinstance(code, int) else 0)
     except (InputError, OSError) as exc:
         message = (
             str(exc)

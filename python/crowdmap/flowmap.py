@@ -375,6 +375,8 @@ class FlowMap:
             The path written (``.npz`` is appended if missing, as numpy does).
         """
         p = Path(path)
+        if p.is_dir():
+            raise file_error(p, None, "is a folder; expected a file name for the flow map")
         if p.suffix != ".npz":
             p = p.with_name(p.name + ".npz")
         arrays = {
