@@ -178,3 +178,16 @@ def test_evaluate_map_warns_when_the_map_misses_the_data(tmp_path: Path) -> None
     res = crowdmap("evaluate-map", tmp_path / "m.npz", data, "--format", "atc", "--json")
     assert res.returncode == 0 and "none of the 9 movements starts in a mapped cell" in res.stderr
     assert json.loads(res.stdout)["nll_mapped"] is None  # strict JSON: no NaN
+
+
+def test_a_map_on_crowdmaps_own_grid_round_trips_cell_by_cell(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 4, (400, 2))  # east in x < 2, west beyond: cells 0.5 m off integers
+    angle = np.where(xy[:, 0] < 2, 0.0, np.pi) + rng.normal(0, 0.1, 400)
+    fm = CrowdMapper(seed=0).fit(np.column_stack((xy, np.full(400, 1.2), angle))).flow_map()
+    back = CliffMap.read(write_cliff(fm, tmp_path / "m.csv"))
+    assert back.n_renormalised == 0  # no two cells merged
+    east, west = (back.log_density([[x, 0.5]] * 2, [1.2, 1.2], [0.0, np.pi]) for x in (1.5, 2.5))
+    assert east[0] > east[1] + 5 and west[1] > west[0] + 5
+    grid = back.to_flow_map().grid
+    assert grid.origin == fm.grid.origin and grid.shape == fm.grid.shape

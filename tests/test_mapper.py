@@ -691,3 +691,20 @@ def test_median_mode_direction_is_the_members_circular_median():
     assert mean > 0.15 and abs(median) < 0.05
     with pytest.raises(InputError, match="mode_direction: expected one of mean, median"):
         CrowdMapper(mode_direction="mode")
+
+
+@pytest.mark.parametrize(("n", "cap"), [(50, 1000), (2000, 100)])  # quiet and busy cells
+def test_forgetting_weighs_an_observation_one_half_life_old_by_half(n: int, cap: int):
+    shares = []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        old = np.column_stack((np.full((n, 2), 0.5), np.full(n, 1.2), rng.normal(0, 0.05, n)))
+        new = old.copy()
+        new[:, 3] = rng.normal(np.pi, 0.05, n)
+        mapper = CrowdMapper(seed=seed, half_life=600.0, max_samples_per_cell=cap)
+        mapper.fit(np.vstack((old, new)), time=np.r_[np.zeros(n), np.full(n, 600.0)])
+        fm = mapper.flow_map()
+        east = np.abs(np.nan_to_num(fm.mode_angle[0, 0], nan=np.pi)) < 1
+        shares.append(float(np.sum(fm.mode_weight[0, 0][east])))
+    # weights 1/2 : 1, so the old flow holds a third of the map's weight, not a fifth
+    assert np.mean(shares) == pytest.approx(1 / 3, abs=0.06)

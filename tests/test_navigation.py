@@ -78,7 +78,8 @@ def test_short_run_reaches_the_goal_around_an_obstacle(planner: str) -> None:
 
 def test_a_robot_that_does_not_move_ends_stuck() -> None:
     scene = parse_scene(EMPTY, "empty.yaml")
-    cfg = replace(FAST, stuck_time=2.0, stuck_distance=50.0)  # nobody covers 50 m in 2 s
+    # nobody covers 50 m in 2 s
+    cfg = replace(FAST, stuck_time=2.0, stuck_distance=50.0, lost=LostRobot(max_wait=1.0))
     run = run_navigation(
         scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, cfg
     )
@@ -105,8 +106,8 @@ def test_lost_robot_slows_stops_and_drives_on() -> None:
 
 def test_position_std() -> None:
     assert position_std(np.diag([4.0, 1.0, 0.1])) == pytest.approx(2.0)
-    assert position_std(np.full((3, 3), np.nan)) == 0.0  # a reference without covariance
-    assert position_std(np.diag([np.inf, 1.0, 1.0])) == math.inf
+    assert math.isnan(position_std(np.full((3, 3), np.nan)))  # a broken localizer
+    assert math.isnan(position_std(np.diag([np.inf, 1.0, 1.0])))
 
 
 def test_unsure_localizer_stops_the_robot_to_relocalize() -> None:
@@ -134,7 +135,7 @@ def test_a_localizer_reporting_nan_ends_the_run(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(nav, "make_localizer", broken)
     scene = parse_scene(EMPTY, "empty.yaml")
     run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, FAST)
-    assert run.reason == "localizer failed" and not run.success
+    assert run.reason == "localizer failed" and not run.success and run.time == 0.0
     assert summarize([run.record()])["crowd/astar-shortest"]["localizer_failed"] == 1
 
 
@@ -256,3 +257,30 @@ def test_intervals_match_scipy_and_the_textbook():
     half = 3.182446 * np.std([1, 2, 3, 4], ddof=1) / 2  # t(0.975, 3) s / sqrt(4)
     assert (lo, hi) == pytest.approx((2.5 - half, 2.5 + half))
     assert mean_interval(np.array([2.0, 2.0])) == (2.0, 2.0)
+
+
+def test_stuck_settings_are_checked():
+    with pytest.raises(InputError, match="stuck_time: expected a time > 0 s"):
+        NavigationConfig(stuck_time=0.0)
+    with pytest.raises(InputError, match="stuck_distance"):
+        NavigationConfig(stuck_distance=math.nan)
+    with pytest.raises(InputError, match=r"lost\.max_wait: a stop to relocalize"):
+        NavigationConfig(stuck_time=5.0)  # the default 10 s wait would end as stuck
+    NavigationConfig(stuck_time=math.inf)  # the check off
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # inf - inf
+def test_a_broken_covariance_ends_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    import crowdmap.experiments.navigation as nav
+
+    real = nav.make_localizer
+
+    def broken(*args: object, **kwargs: object) -> object:
+        loc = real(*args, **kwargs)
+        loc.filter.particles[:5, 0] = np.inf  # type: ignore[union-attr]
+        return loc
+
+    monkeypatch.setattr(nav, "make_localizer", broken)
+    scene = parse_scene(EMPTY, "empty.yaml")
+    run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, FAST)
+    assert run.reason == "localizer failed"

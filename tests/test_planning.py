@@ -308,3 +308,14 @@ def test_proximity() -> None:
     people = [np.array([[0.3, 0.0]]), np.zeros((0, 2))]
     got = proximity(robot, people, dt=0.1)
     assert got == {"min_distance": 0.3, "time_intimate": 0.1, "time_personal": 0.1}
+
+
+def test_crowdplanner_update_after_a_plan_that_was_not_found():
+    grid = Grid((0, 0), 1.0, (5, 5))
+    cm = Costmap.build(grid)
+    walled = dataclasses.replace(cm, blocked=np.zeros((5, 5), dtype=bool))
+    walled.blocked[:, 2] = True
+    planner = CrowdPlanner(walled)
+    assert not planner.plan((0.5, 0.5), (4.5, 4.5)).found
+    again = planner.update((3.5, 0.5))  # now on the goal's side of the wall
+    assert again is not None and again.found

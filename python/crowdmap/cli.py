@@ -381,8 +381,11 @@ def main() -> None:
             hint = f"{exc.ctx.command_path} -h" if exc.ctx is not None else "crowdmap -h"
             typer.echo(f"crowdmap: error: {exc.format_message()} (see {hint})", err=True)
             sys.exit(2)
-        except typer.Abort:
-            raise KeyboardInterrupt from None
+        except typer.Abort:  # end of input at a prompt
+            typer.echo("crowdmap: aborted", err=True)
+            sys.exit(1)
+        if code == 130:  # typer turns Ctrl-C into exit code 130 itself
+            typer.echo("crowdmap: interrupted", err=True)
         sys.exit(code if isinstance(code, int) else 0)
     except (InputError, OSError) as exc:
         message = (

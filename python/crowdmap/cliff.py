@@ -135,9 +135,16 @@ class CliffMap:
         weight = out.weight / sums[inverse]
         return replace(out, weight=weight, n_renormalised=int(np.count_nonzero(off)))
 
+    @property
+    def _offset(self) -> NDArray[np.float64]:
+        """Where the cell centres sit within a cell's width (0 for integer centres)."""
+        return np.mod(self.center[0], self.resolution) if len(self.center) else np.zeros(2)
+
     def _keys(self, xy: NDArray[np.float64]) -> NDArray[np.int64]:
-        """Integer cell keys of points (the cell whose centre is nearest), shape (N, 2)."""
-        return np.round(xy / self.resolution).astype(np.int64)
+        """Integer cell keys of points (the cell whose centre is nearest), shape (N, 2);
+        the centres' own offset is taken out first, so half-integer centres (a crowdmap
+        grid through the origin) get distinct keys too."""
+        return np.floor((xy - self._offset) / self.resolution + 0.5).astype(np.int64)
 
     def reference_speed(self) -> tuple[float, float]:
         """Map-wide speed (mean, std), m/s: the components' moments pooled with weights
@@ -216,17 +223,18 @@ class CliffMap:
             out[pts] = logsumexp(per_comp, axis=1)
         return out
 
-    def to_flow_map(self, grid_origin: tuple[float, float] | None = None) -> FlowMap:
+    def to_flow_map(self) -> FlowMap:
         """The map's directions as a crowdmap `FlowMap` (mode angle, speed, weight; the
         direction spread as kappa = 1 / cov_aa), for the paper's q̂ and q; cell counts
-        are the motion ratios, rounded. The grid's lines lie half a cell from the centres
-        unless `grid_origin` is given."""
+        are the motion ratios, rounded. The grid's lines lie half a cell from the
+        centres."""
         from crowdmap.grid import Grid
 
         res = self.resolution
         keys = self._keys(self.center)
         lo, hi = keys.min(axis=0), keys.max(axis=0)
-        origin = grid_origin or (float((lo[0] - 0.5) * res), float((lo[1] - 0.5) * res))
+        x0, y0 = self._offset + (lo - 0.5) * res
+        origin = (float(x0), float(y0))
         grid = Grid(origin, res, (int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1)))
         rows, cols, _ = grid.cell_of(self.center)
         cells, slot = np.unique(np.column_stack((rows, cols)), axis=0, return_inverse=True)

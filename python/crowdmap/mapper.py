@@ -96,10 +96,11 @@ class CrowdMapper:
         it; the mean can point between two flows that one mode has to cover.
     half_life
         Exponential forgetting, s (None, the default: none). An observation of age a
-        counts with weight 2^(-a / half_life) against the newest time fed: each cell's
+        counts with weight 2^(-a / half_life) against the newest time fed: a busy cell's
         bounded sample is drawn with those weights (time-biased bottom-k sampling), and
-        at clustering a sample of age a is kept with probability 2^(-a / half_life)
-        (deterministic, from its seed), so old flows fade in busy and quiet cells alike.
+        in a cell that has kept every observation it saw, an observation of age a is
+        clustered with probability 2^(-a / half_life) (deterministic, from its seed), so
+        old flows fade in busy and quiet cells alike.
         `partial_fit` then needs the observations' times. `cell_count` still counts
         every observation ever fed.
     origin
@@ -339,8 +340,13 @@ class CrowdMapper:
         return np.log(-np.log(u)) - time * (np.log(2.0) / self.half_life)
 
     def _kept(self, cell: _Cell) -> NDArray[np.float64]:
-        """The cell's sample velocities that survive forgetting (all without it)."""
-        if self.half_life is None:
+        """The cell's sample velocities that survive forgetting (all without it).
+
+        A cell whose sample is full has already been drawn with the recency weights
+        (`_time_keys`); thinning it again would weigh age twice. Only a cell that has kept
+        every observation it saw is thinned.
+        """
+        if self.half_life is None or len(cell.velocity) >= self.max_samples_per_cell:
             return cell.velocity
         age = self.time_ - cell.time
         v = (_splitmix64(cell.priority).astype(np.float64) + 0.5) / 2.0**64

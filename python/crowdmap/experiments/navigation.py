@@ -159,7 +159,8 @@ class NavigationConfig:
         The reaction to an unsure localizer.
     stuck_time, stuck_distance
         A run in which the robot moved less than `stuck_distance` m over the last
-        `stuck_time` s ends as ``"stuck"`` (boxed in by people, or frozen).
+        `stuck_time` s ends as ``"stuck"`` (boxed in by people, or frozen); an infinite
+        `stuck_time` turns the check off.
     lookahead, goal_tolerance
         Carrot distance and success radius, m.
     timeout_per_metre, min_timeout
@@ -189,6 +190,19 @@ class NavigationConfig:
     mapping_duration: float = MAPPING_DURATION
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+    def __post_init__(self) -> None:
+        if not (self.stuck_time > 0):  # inf turns the check off; NaN is refused
+            raise InputError(f"stuck_time: expected a time > 0 s (or inf), got {self.stuck_time!r}")
+        if not (math.isfinite(self.stuck_distance) and self.stuck_distance > 0):
+            raise InputError(
+                f"stuck_distance: expected a distance > 0 m, got {self.stuck_distance!r}"
+            )
+        if self.lost.max_wait >= self.stuck_time:
+            raise InputError(
+                f"lost.max_wait: a stop to relocalize ({self.lost.max_wait:g} s) must be "
+                f"shorter than stuck_time ({self.stuck_time:g} s), or it ends the run as stuck"
+            )
 
     def as_dict(self) -> dict[str, object]:
         """Plain JSON-serialisable form."""
@@ -283,12 +297,11 @@ def mapping_stage(scene: Scene, seed: int, config: NavigationConfig | None = Non
 
 def position_std(covariance: NDArray[np.float64]) -> float:
     """The estimate's position uncertainty, m: the square root of the largest eigenvalue
-    of the covariance's (x, y) block (0 for a reference without covariance, NaN)."""
+    of the covariance's (x, y) block; NaN if the block is not finite (a broken
+    localizer)."""
     block = np.asarray(covariance, dtype=np.float64)[:2, :2]
-    if np.all(np.isnan(block)):
-        return 0.0
     if not np.all(np.isfinite(block)):
-        return math.inf
+        return math.nan
     return float(np.sqrt(max(np.linalg.eigvalsh(0.5 * (block + block.T))[-1], 0.0)))
 
 
@@ -347,15 +360,15 @@ def run_navigation(
     people = [truth.xy]
     replan_every = max(1, round(cfg.replan_period / dt))
     relocalize_every = max(1, round(cfg.lost.update_period / dt))
-    stuck_steps = round(cfg.stuck_time / dt)
+    stuck_steps = None if math.isinf(cfg.stuck_time) else max(1, round(cfg.stuck_time / dt))
     lost = _LostState(cfg.lost)
     replans, k = 0, 0
     while follower is not None and k * dt < timeout:
-        k += 1
         uncertainty = 0.0 if loc is None else position_std(loc.estimate.covariance)
-        if not (np.all(np.isfinite(estimate)) and not math.isnan(uncertainty)):
+        if not (np.all(np.isfinite(estimate)) and math.isfinite(uncertainty)):
             reason = "localizer failed"
             break
+        k += 1
         speed = lost.speed_factor(uncertainty, k * dt)
         command = follower.command(estimate) * speed
         obs, truth = episode.step(command)
@@ -373,7 +386,8 @@ def run_navigation(
             reason = "goal"
             break
         if (
-            k >= stuck_steps
+            stuck_steps is not None
+            and k >= stuck_steps
             and np.linalg.norm(truths[-1][:2] - truths[-1 - stuck_steps][:2]) < cfg.stuck_distance
         ):
             reason = "stuck"

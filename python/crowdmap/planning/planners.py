@@ -235,10 +235,12 @@ class CrowdPlanner(GridPlanner):
 
     def _remaining_cost(self, cell: tuple[int, int], costs: NDArray[np.float64]) -> float:
         """Cost under `costs` of the current path from its cell nearest to `cell` (the
-        robot's), plus the straight step there at the lowest cost per metre; inf when a
-        move of it is blocked."""
+        robot's), plus the steps back onto it at the cost of moving without flow (one
+        resolution per cell); inf when a move of it is blocked or there is no path."""
         assert self._current is not None
         path = self._current.cells
+        if len(path) == 0:  # no current path: any path is better
+            return float("inf")
         gap = np.abs(path - np.asarray(cell)).max(axis=1)  # Chebyshev distance in cells
         j = int(np.argmin(gap))
         rest = path[j:]
@@ -247,7 +249,7 @@ class CrowdPlanner(GridPlanner):
         lookup = {(int(dr), int(dc)): d for d, (dr, dc) in enumerate(OFFSETS)}
         dirs = np.array([lookup[(int(a), int(b))] for a, b in step], dtype=np.int64)
         along = float(costs[rest[:-1, 0], rest[:-1, 1], dirs].sum()) if len(dirs) else 0.0
-        return along + float(gap[j]) * self.costmap.h_scale
+        return along + float(gap[j]) * self.costmap.grid.resolution  # back on it, no flow
 
     @property
     def expansions(self) -> int:
