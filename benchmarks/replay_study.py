@@ -2,7 +2,7 @@
 
 Run from the repository root (recordings default to ../shared/data/eth_ucy)::
 
-    python benchmarks/replay_study.py [DATA_ROOT] [--seeds 3] [--odometry-error 1]
+    python benchmarks/replay_study.py [DATA_ROOT] [--seeds 3] [--odometry-error 1] [--only default]
 
 For each recording a map is built from the first 60 % of it; then every pedestrian who
 walks at least `MIN_WALK` metres in the remaining 40 % becomes, in turn, the virtual robot
@@ -51,15 +51,25 @@ def main() -> None:
         default=1.0,
         help="scale of every odometry error std (10: an uncalibrated robot)",
     )
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        help="run only the settings whose name contains one of these (e.g. default)",
+    )
     args = parser.parse_args()
     noise = OdometryNoise().scaled(args.odometry_error)
-    settings = {k: replace(c, odometry=noise) for k, c in SETTINGS.items()}
+    settings = {
+        k: replace(c, odometry=noise)
+        for k, c in SETTINGS.items()
+        if args.only is None or any(part in k for part in args.only)
+    }
     print(
         f"mean RMSE (m) over tracks x {args.seeds} seeds, odometry errors x{args.odometry_error:g}"
     )
     print(
         f"{'recording':9s} {'tracks':>6s} {'odometry':>9s} "
-        + " ".join(f"{k:>26s}" for k in SETTINGS)
+        + " ".join(f"{k:>26s}" for k in settings)
     )
     for scene, min_walk in SCENES.items():
         tracks = read_tracks(args.root / scene)
