@@ -5,7 +5,7 @@ crowd-flow map. Each navigation run then takes one of the scene's tasks (start p
 and a crowd seed, and drives the robot there:
 
     localizer estimate -> planner (costmap: static layer + flow layer [+ live layer])
-    -> carrot path follower -> the robot's ORCA avoidance -> differential drive
+    -> carrot path follower -> the robot's reactive layer (RobotControl) -> differential drive
 
 The planner and the follower see only the localizer's estimate (``ground-truth`` is the
 reference); the robot's reactive layer (`crowdmap.sim.navground_adapter.RobotControl`)

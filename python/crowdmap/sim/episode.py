@@ -1,6 +1,6 @@
 """A simulated episode: a scene's crowd, a robot, its sensors, and the bird's-eye truth.
 
-The interface follows gymnasium's: `CrowdEpisode.reset(seed=...)` starts an episode and
+The interface is gymnasium-style: `CrowdEpisode.reset(seed=...)` starts an episode and
 `CrowdEpisode.step(velocity)` advances it by one step of ``config.dt`` seconds. Both return
 ``(observation, truth)``: what the robot senses, and what really happened (for recording and
 evaluation only; a robot must not read it).
