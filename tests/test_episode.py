@@ -281,3 +281,31 @@ def test_replacing_the_state_recorder_changes_nothing(monkeypatch):
         return hashlib.sha256(truth.xy.tobytes() + obs.lidar.tobytes()).hexdigest()
 
     assert digest(10**9) == digest(37)
+
+
+def test_the_robot_keeps_its_drive_limits_and_bad_controls_are_refused():
+    import math
+
+    from crowdmap.errors import InputError
+    from crowdmap.sim.episode import EpisodeConfig
+    from crowdmap.sim.navground_adapter import EngineConfig, RobotControl
+    from crowdmap.sim.patrol import Patrol
+
+    scene = load_scene("fountain")
+    episode = CrowdEpisode(scene, EpisodeConfig())
+    _, truth = episode.reset(seed=3)
+    patrol = Patrol(scene.robot.patrol)
+    poses = [truth.robot_pose]
+    for _ in range(150):
+        _, truth = episode.step(patrol.command(truth.robot_pose))
+        poses.append(truth.robot_pose)
+    p = np.asarray(poses)
+    dt = episode.dt
+    turn = np.abs(np.angle(np.exp(1j * np.diff(p[:, 2])))) / dt
+    speed = np.hypot(*np.diff(p[:, :2], axis=0).T) / dt
+    limits = RobotControl()
+    assert turn.max() <= limits.max_angular_speed * 1.01
+    assert np.abs(np.diff(speed)).max() / dt <= limits.max_acceleration * 1.05
+    for bad in ({"behavior": "teleport"}, {"max_acceleration": 0.0}, {"horizon": math.nan}):
+        with pytest.raises(InputError, match="robot"):
+            EngineConfig(robot=RobotControl(**bad))
