@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import log_ndtr, logsumexp
+from scipy.special import logsumexp
 
 from crowdmap._validation import as_array
 from crowdmap.datasets._table import read_table
 from crowdmap.errors import InputError, file_error
-from crowdmap.flowmap import FlowMap
+from crowdmap.flowmap import SPEED_STD_MIN, FlowMap, movement_arrays, truncated_normal_logpdf
 from crowdmap.geometry import wrap_angle
 
 #: Smallest eigenvalue a component's covariance is given when read, (m/s)² or rad².
@@ -148,13 +148,13 @@ class CliffMap:
 
     def reference_speed(self) -> tuple[float, float]:
         """Map-wide speed (mean, std), m/s: the components' moments pooled with weights
-        weight x motion_ratio (for the fallback density)."""
+        weight x motion_ratio (for the fallback density), the std at least `SPEED_STD_MIN`."""
         n = self.weight * np.maximum(self.motion_ratio, 0.0)
         if n.sum() <= 0:
             n = self.weight
         mean = float(np.sum(n * self.mean[:, 0]) / n.sum())
         var = np.sum(n * (self.covariance[:, 0, 0] + (self.mean[:, 0] - mean) ** 2)) / n.sum()
-        return mean, float(np.sqrt(var))
+        return mean, max(float(np.sqrt(var)), SPEED_STD_MIN)
 
     def mapped(self, xy: ArrayLike) -> NDArray[np.bool_]:
         """Whether each point (N, 2), m, lies in a cell with components."""
@@ -178,24 +178,9 @@ class CliffMap:
         ndarray, shape (N,)
             Natural log; the fallback density outside the mapped cells.
         """
-        p = as_array(xy, "xy", ncols=2)
-        v = as_array(speed, "speed").reshape(-1)
-        a = as_array(angle, "angle").reshape(-1)
-        if v.shape[0] != p.shape[0] or a.shape[0] != p.shape[0]:
-            raise InputError(
-                f"xy, speed, angle: expected (N, 2), (N,) and (N,), got {p.shape}, "
-                f"{v.shape} and {a.shape}"
-            )
+        p, v, a = movement_arrays(xy, speed, angle)
         mean, std = self.reference_speed()
-        with np.errstate(divide="ignore"):
-            out = np.where(
-                v >= 0,
-                -0.5 * ((v - mean) / std) ** 2
-                - np.log(std * np.sqrt(2 * np.pi))
-                - log_ndtr(mean / std)
-                - np.log(2 * np.pi),
-                -np.inf,
-            )
+        out = truncated_normal_logpdf(v, mean, std) - np.log(2 * np.pi)  # FlowMap's fallback
         comp_keys = self._keys(self.center)
         cells, owner = np.unique(comp_keys, axis=0, return_inverse=True)
         owner = owner.ravel()

@@ -136,6 +136,22 @@ def kappa_from_resultant(r_bar: ArrayLike, n: ArrayLike | None = None) -> NDArra
 DEFAULT_KAPPA = float(kappa_from_resultant(np.exp(-(DEFAULT_DIRECTION_STD**2) / 2)))
 
 
+def movement_arrays(
+    xy: ArrayLike, speed: ArrayLike, angle: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Movements to score as (N, 2) start positions, (N,) speeds and (N,) directions,
+    or an `InputError` naming the arguments that do not fit."""
+    p = as_array(xy, "xy", ncols=2)
+    v = as_array(speed, "speed").reshape(-1)
+    a = as_array(angle, "angle").reshape(-1)
+    if v.shape[0] != p.shape[0] or a.shape[0] != p.shape[0]:
+        raise InputError(
+            f"xy, speed, angle: expected (N, 2), (N,) and (N,), got {p.shape}, "
+            f"{v.shape} and {a.shape}"
+        )
+    return p, v, a
+
+
 def truncated_normal_logpdf(x: ArrayLike, mean: ArrayLike, std: ArrayLike) -> NDArray[np.float64]:
     """Log density of a normal truncated to [0, inf), at `x` >= 0 (-inf below 0).
 
@@ -333,14 +349,7 @@ class FlowMap:
         ndarray, shape (N,)
             Natural log of a density per (m/s rad); -inf only for negative speeds.
         """
-        p = as_array(xy, "xy", ncols=2)
-        v = as_array(speed, "speed").reshape(-1)
-        a = as_array(angle, "angle").reshape(-1)
-        if v.shape[0] != p.shape[0] or a.shape[0] != p.shape[0]:
-            raise InputError(
-                f"xy, speed, angle: expected (N, 2), (N,) and (N,), got {p.shape}, "
-                f"{v.shape} and {a.shape}"
-            )
+        p, v, a = movement_arrays(xy, speed, angle)
         out = self.reference_log_density(v)
         rows, cols, inside = self.grid.cell_of(p)
         w = self.mode_weight[rows, cols]
