@@ -309,3 +309,34 @@ def test_the_robot_keeps_its_drive_limits_and_bad_controls_are_refused():
     for bad in ({"behavior": "teleport"}, {"max_acceleration": 0.0}, {"horizon": math.nan}):
         with pytest.raises(InputError, match="robot"):
             EngineConfig(robot=RobotControl(**bad))
+
+
+def test_the_pedestrians_time_horizon_reaches_their_avoidance():
+    """Two people 2.9 m apart (within their 3 m sensing range) walk at each other at
+    1.3 m/s, contact in about 0.9 s: with a 0.5 s horizon ORCA ignores the coming
+    collision and they keep straight; with the configured 5 s they swerve at once."""
+    from crowdmap.sim.navground_adapter import Engine, EngineConfig
+
+    scene = parse_scene(WALL_SCENE.replace("[[8, 0], [8, 6]]", "[[0, 0], [12, 0]]"), "open")
+    positions = np.array([[4.5, 3.0], [7.4, 3.02]])
+    targets = np.array([[11.0, 3.0], [-1.0, 3.02]])
+
+    def sideways(horizon: float) -> float:
+        engine = Engine(
+            scene,
+            positions,
+            np.full(2, 0.25),
+            np.full(2, 1.3),
+            np.zeros(2, dtype=np.int64),
+            np.array([6.0, 0.6, 0.0]),  # the robot stands aside
+            EngineConfig(horizon=horizon),
+            seed=0,
+        )
+        engine.set_targets(targets)
+        for _ in range(2):  # the first step starts them walking
+            engine.step()
+        _, velocities, _ = engine.states()
+        return float(np.abs(velocities[:, 1]).max())
+
+    assert sideways(0.5) < 0.01
+    assert sideways(EngineConfig().horizon) > 0.1

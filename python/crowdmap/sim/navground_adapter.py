@@ -55,6 +55,24 @@ _BEHAVIORS = {
 ROBOT_BEHAVIORS = tuple(_BEHAVIORS)
 
 
+def _avoidance(
+    name: str, sensing_range: float, time_horizon: float, safety_margin: float
+) -> core.Behavior:
+    """A navground behaviour `name` that considers what lies within `sensing_range` m
+    and, for ORCA, collisions predicted within `time_horizon` s.
+
+    navground's ``Behavior.horizon`` is a distance (the part of the surroundings the
+    behaviour considers), while ORCA's prediction horizon is its own ``time_horizon``
+    property; the other behaviours have none.
+    """
+    behavior = _BEHAVIORS[name]()
+    behavior.horizon = sensing_range
+    behavior.safety_margin = safety_margin
+    if name == "orca":
+        behavior.time_horizon = time_horizon
+    return behavior
+
+
 @dataclass(frozen=True)
 class RobotControl:
     """The robot's reactive layer: a navground behaviour on a differential drive.
@@ -85,7 +103,8 @@ class RobotControl:
         Acceleration limits, m/s² and rad/s² (nav2's velocity smoother defaults, 2.5 and
         3.2); inf disables them.
     horizon
-        Avoidance time horizon, s.
+        ORCA only: the time horizon of its collision prediction, s (the other
+        behaviours have none; every behaviour considers what the robot senses).
     safety_margin
         Extra clearance kept from people and walls, m.
     """
@@ -115,12 +134,11 @@ class RobotControl:
                 f"robot safety_margin: expected a distance >= 0 m, got {self.safety_margin!r}"
             )
 
-    def behavior_for(self, max_speed: float) -> core.Behavior:
-        """A navground behaviour with these settings, for a robot of `max_speed` m/s."""
-        rb = _BEHAVIORS[self.behavior]()
+    def behavior_for(self, max_speed: float, sensing_range: float) -> core.Behavior:
+        """A navground behaviour with these settings, for a robot of `max_speed` m/s that
+        senses people up to `sensing_range` m away."""
+        rb = _avoidance(self.behavior, sensing_range, self.horizon, self.safety_margin)
         rb.optimal_speed = max_speed
-        rb.horizon = self.horizon
-        rb.safety_margin = self.safety_margin
         if self.behavior == "orca":
             rb.set("effective_center", self.effective_center)
         if math.isfinite(self.max_acceleration) or math.isfinite(self.max_angular_acceleration):
@@ -148,7 +166,8 @@ class EngineConfig:
     robot_sensing_range
         How far the robot's avoidance looks for people, m (its perception range).
     horizon
-        The pedestrians' avoidance time horizon, s.
+        The pedestrians' avoidance time horizon, s: ORCA ignores a collision predicted
+        further ahead (navground's own default is 10 s).
     safety_margin
         Extra clearance kept by the pedestrians' avoidance, m.
     robot
@@ -216,10 +235,13 @@ class Engine:
                     world.add_wall(ngsim.Wall(a, b))
         self._peds = []
         for i in range(positions.shape[0]):
-            behavior = _BEHAVIORS[scene.pedestrians[int(group[i])].behavior]()
+            behavior = _avoidance(
+                scene.pedestrians[int(group[i])].behavior,
+                config.pedestrian_sensing_range,
+                config.horizon,
+                config.safety_margin,
+            )
             behavior.optimal_speed = float(speed[i])
-            behavior.horizon = config.horizon
-            behavior.safety_margin = config.safety_margin
             agent = ngsim.Agent(
                 radius=float(radius[i]),
                 behavior=behavior,
@@ -235,7 +257,7 @@ class Engine:
             agent.position = positions[i]
             world.add_agent(agent)
             self._peds.append(agent)
-        rb = config.robot.behavior_for(scene.robot.max_speed)
+        rb = config.robot.behavior_for(scene.robot.max_speed, config.robot_sensing_range)
         self.robot = ngsim.Agent(
             radius=scene.robot.radius,
             behavior=rb,
