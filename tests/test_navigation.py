@@ -18,6 +18,7 @@ from crowdmap.experiments.navigation import (
     run_experiment,
     run_navigation,
     summarize,
+    task_route,
     wilson_interval,
 )
 from crowdmap.flowmap import FlowMap
@@ -284,3 +285,24 @@ def test_a_broken_covariance_ends_the_run(monkeypatch: pytest.MonkeyPatch) -> No
     scene = parse_scene(EMPTY, "empty.yaml")
     run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, FAST)
     assert run.reason == "localizer failed"
+
+
+def test_the_navigation_map_is_built_along_the_tasks() -> None:
+    """The mapping route passes the task's start and goal, goes round the box rather than
+    through it, and keeps its waypoints about 1 m apart."""
+    from crowdmap.experiments.navigation import navigation_mapping_config
+
+    scene = parse_scene(EMPTY, "empty-test")
+    route = np.asarray(task_route(scene))
+    task = scene.robot.tasks[0]
+    for point in (task.start[:2], task.goal):
+        assert np.linalg.norm(route - point, axis=1).min() < 1.0
+    assert np.linalg.norm(route - [10.0, 5.0], axis=1).min() > 1.5 + scene.robot.radius
+    gaps = np.linalg.norm(np.diff(route, axis=0), axis=1)
+    assert 0.9 < np.median(gaps) < 1.5 and gaps.max() < 2.0
+    assert navigation_mapping_config(scene, FAST).route == task_route(scene, FAST)
+    no_tasks = parse_scene(
+        EMPTY.replace("  tasks:\n    - {start: [2, 5, 0], goal: [17, 5]}\n", ""), "no-tasks"
+    )
+    with pytest.raises(InputError, match="no robot tasks"):
+        task_route(no_tasks)

@@ -19,7 +19,7 @@ from crowdmap.experiments.navigation import NavigationConfig
 from crowdmap.experiments.report import write_report
 from crowdmap.experiments.runner import run_sweep
 from crowdmap.experiments.store import ResultStore
-from crowdmap.experiments.sweep import Episode, ReproduceConfig, run_episode
+from crowdmap.experiments.sweep import Episode, ReproduceConfig, map_for, run_episode
 from crowdmap.localization.localizer import FilterConfig
 
 #: A sweep of seconds: one scene, short episodes, and a replay of a missing recording
@@ -58,6 +58,12 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_sweep_records_every_episode_and_the_failure(reference: Path) -> None:
     records = _records(reference / "results.sqlite")
     assert set(records) == {e.key for e in TINY.episodes()}
+    # navigation runs on a map built along the scene's tasks, localization on the patrol's
+    assert records["mapping/fountain/tasks/1000/0"][0] == "ok"
+    assert records["mapping/fountain//1000/0"][0] == "ok"
+    nav = Episode("navigation", "fountain", "ground-truth/astar-shortest", 0)
+    assert map_for(nav) == ("fountain", "tasks")
+    assert map_for(Episode("localization", "fountain", "", 0)) == ("fountain", "")
     failed = {k: v for k, v in records.items() if v[0] == "error"}
     assert list(failed) == ["replay/recording/no/such/recording/obsmat.txt/0/0"]
     assert "no/such/recording" in (failed[next(iter(failed))][2] or "")

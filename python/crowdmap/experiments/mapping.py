@@ -1,6 +1,7 @@
 """The paper's mapping experiment: a patrolling robot builds a crowd-flow map online.
 
-Mapping stage: the robot drives the scene's patrol route for `mapping_duration` seconds;
+Mapping stage: the robot drives a route (the scene's patrol unless `MappingConfig.route`
+names another) for `mapping_duration` seconds;
 its `CrowdMapper` fuses what its tracker sees (1 s observations in the robot frame from
 the experiments' `Drive`, placed in the world with the robot's true pose: mapping with a
 known pose, as in the paper's mapping experiment), and records its tracker's disk
@@ -39,7 +40,11 @@ from crowdmap.sim.scene import Scene
 
 @dataclass(frozen=True)
 class MappingConfig:
-    """Settings of the mapping experiment (durations in seconds, lengths in metres)."""
+    """Settings of the mapping experiment (durations in seconds, lengths in metres).
+
+    ``route`` is the robot's waypoint loop, world frame, m (at least two points); None
+    drives the scene's ``robot.patrol``.
+    """
 
     mapping_duration: float = MAPPING_DURATION
     testing_window: float = 60.0
@@ -48,6 +53,7 @@ class MappingConfig:
     resolution: float = 1.0
     patrol_speed: float = 0.6
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    route: tuple[tuple[float, float], ...] | None = None
 
 
 @dataclass
@@ -123,7 +129,8 @@ def run_mapping(
     Parameters
     ----------
     scene
-        Needs a ``robot.patrol`` route (or at least two robot starts to patrol between).
+        Needs a ``robot.patrol`` route (or at least two robot starts to patrol between)
+        unless ``config.route`` is given.
     seed
         Episode seed.
     config
@@ -138,7 +145,7 @@ def run_mapping(
     positive(cfg.eval_every, "eval_every")
     episode = CrowdEpisode(scene, cfg.episode, lidar=False)  # mapping reads no scan
     obs, truth = episode.reset(seed=seed)
-    route = scene.robot.patrol or [s[:2] for s in scene.robot.starts]
+    route = cfg.route or scene.robot.patrol or [s[:2] for s in scene.robot.starts]
     patrol = Patrol(route, speed=cfg.patrol_speed)
     extent = scene.bounds
 

@@ -18,7 +18,8 @@ robot (`LostRobot`).
 
 A run succeeds when the true position is within ``goal_tolerance`` of the goal before the
 timeout without a collision; it ends at the first collision (failure), at the timeout,
-when the robot has not moved ``stuck_distance`` in ``stuck_time`` seconds (``"stuck"``),
+when the robot has not moved ``stuck_distance`` in ``stuck_time`` seconds (``"stuck"``,
+or ``"stopped off goal"`` when it stands where its estimate says the goal is),
 when the localizer reports a non-finite pose or uncertainty (``"localizer failed"``), or
 at once when no path exists (the robot stays put; reason ``"no path"``). A start or goal
 inside an obstacle or off the map is refused when the scene is loaded. Run i of a scene
@@ -219,8 +220,9 @@ class NavigationRun:
         What ran.
     success, reason
         Outcome; reason is ``"goal"``, ``"collision-pedestrian"``, ``"collision-wall"``,
-        ``"collision-obstacle"``, ``"timeout"``, ``"stuck"``, ``"localizer failed"`` or
-        ``"no path"``.
+        ``"collision-obstacle"``, ``"timeout"``, ``"stuck"``, ``"stopped off goal"``
+        (stuck where the estimate is within the goal tolerance, the truth not),
+        ``"localizer failed"`` or ``"no path"``.
     time
         Duration of the run, s (the time to goal when successful).
     metrics
@@ -286,13 +288,65 @@ def scene_costmap(
     return Costmap.build(grid, occupancy, flow_map, inflation=inflation, params=params)
 
 
-def mapping_stage(scene: Scene, seed: int, config: NavigationConfig | None = None) -> FlowMap:
-    """The robot's crowd-flow map from a mapping run of ``config.mapping_duration`` s."""
+def task_route(
+    scene: Scene, config: NavigationConfig | None = None, spacing: float = 1.0
+) -> tuple[tuple[float, float], ...]:
+    """A loop through every task of the scene: the shortest path (A* on the static
+    costmap) from each task's start to its goal and on to the next task's start.
+
+    The navigation experiment's mapping run drives it, so the robot maps the places it
+    will be sent to: a crowd localizer has nothing to match where the map is empty (the
+    scenes' patrols cover only part of the tasks, in the conference a third of them).
+
+    Parameters
+    ----------
+    scene
+        A scene with robot tasks.
+    config
+        Planning grid and inflation.
+    spacing
+        Distance between kept waypoints, m.
+
+    Returns
+    -------
+    tuple of (x, y)
+        Waypoints, world frame, m.
+    """
     cfg = config or NavigationConfig()
-    mapping = MappingConfig(
-        mapping_duration=cfg.mapping_duration, testing_windows=0, episode=cfg.episode
+    tasks = scene.robot.tasks
+    if not tasks:
+        raise InputError(f"scene {scene.name!r} has no robot tasks (robot.tasks) to map")
+    planner = make_planner("astar-shortest", scene_costmap(scene, None, cfg), snap=True)
+    stops = [p for t in tasks for p in (t.start[:2], t.goal)]
+    points: list[NDArray[np.float64]] = []
+    for a, b in zip(stops, stops[1:] + stops[:1], strict=True):
+        leg = planner.plan(a, b)
+        if not leg.found:
+            raise InputError(f"scene {scene.name!r}: no path from {list(a)} to {list(b)}")
+        points.append(leg.xy[:-1])
+    xy = np.concatenate(points)
+    step = np.linalg.norm(np.diff(xy, axis=0, append=xy[:1]), axis=1)
+    travelled = np.concatenate(([0.0], np.cumsum(step)[:-1]))
+    keep = np.flatnonzero(np.diff(np.floor(travelled / spacing), prepend=-1.0) > 0)
+    return tuple((float(x), float(y)) for x, y in xy[keep])
+
+
+def mapping_stage(scene: Scene, seed: int, config: NavigationConfig | None = None) -> FlowMap:
+    """The robot's crowd-flow map from a mapping run of ``config.mapping_duration`` s
+    along the scene's tasks (`task_route`)."""
+    cfg = config or NavigationConfig()
+    return run_mapping(scene, seed, navigation_mapping_config(scene, cfg)).robot_map
+
+
+def navigation_mapping_config(scene: Scene, config: NavigationConfig) -> MappingConfig:
+    """The mapping settings of the navigation experiment's map: `task_route`, no
+    testing windows."""
+    return MappingConfig(
+        mapping_duration=config.mapping_duration,
+        testing_windows=0,
+        episode=config.episode,
+        route=task_route(scene, config),
     )
-    return run_mapping(scene, seed, mapping).robot_map
 
 
 def position_std(covariance: NDArray[np.float64]) -> float:
@@ -390,7 +444,10 @@ def run_navigation(
             and k >= stuck_steps
             and np.linalg.norm(truths[-1][:2] - truths[-1 - stuck_steps][:2]) < cfg.stuck_distance
         ):
-            reason = "stuck"
+            # standing where it believes the goal is, but out of tolerance: a
+            # localization failure, not a robot boxed in by people
+            believes_arrived = np.linalg.norm(estimate[:2] - goal) <= cfg.goal_tolerance
+            reason = "stopped off goal" if believes_arrived else "stuck"
             break
         if len(crowd):
             live.append((obs.time, robot_to_world_observations(crowd, estimate)))
@@ -541,10 +598,10 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
     ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %, clipped at 0),
     ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
-    ``stuck``, ``localizer_failed``, ``no_path``, ``runs_with_stops`` (runs in which the
-    robot stopped to relocalize), ``stops_mean``, ``stopped_time_mean``,
-    ``slowed_time_mean``, ``time_to_goal_mean`` (successful runs), ``path_length_mean``,
-    ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
+    ``stuck``, ``stopped_off_goal``, ``localizer_failed``, ``no_path``,
+    ``runs_with_stops`` (runs in which the robot stopped to relocalize), ``stops_mean``,
+    ``stopped_time_mean``, ``slowed_time_mean``, ``time_to_goal_mean`` (successful runs),
+    ``path_length_mean``, ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
     ``localization_rmse_mean``.
     """
     groups: dict[str, list[dict[str, object]]] = {}
@@ -576,6 +633,7 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
             ),
             "timeouts": reasons.count("timeout"),
             "stuck": reasons.count("stuck"),
+            "stopped_off_goal": reasons.count("stopped off goal"),
             "localizer_failed": reasons.count("localizer failed"),
             "no_path": reasons.count("no path"),
             "runs_with_stops": sum(float(r.get("stops", 0.0)) > 0 for r in rows),

@@ -24,7 +24,7 @@ from crowdmap.experiments.navigation import (
     summarize,
 )
 from crowdmap.experiments.store import ResultStore, StoredEpisode
-from crowdmap.experiments.sweep import ReproduceConfig
+from crowdmap.experiments.sweep import TASK_MAP, ReproduceConfig
 
 _COLOURS = {"odometry": "0.5", "amcl": "tab:red", "crowd": "tab:blue", "fused": "tab:green"}
 
@@ -59,7 +59,8 @@ def write_report(
         "",
     ]
     lines += _setup(config)
-    lines += _mapping(by_kind["mapping"], figures)
+    # the task-route maps serve navigation; the mapping table scores the patrol maps
+    lines += _mapping([e for e in by_kind["mapping"] if e.method != TASK_MAP], figures)
     table1 = _localization(by_kind["localization"], figures)
     lines += table1[0]
     table2 = _navigation(by_kind["navigation"], figures)
@@ -89,18 +90,21 @@ def _setup(config: ReproduceConfig) -> list[str]:
         "|---|---|---|",
         "| simulator | Gazebo with Menge crowds, real time | navground 0.7 (C++ core), "
         f"{eng.dt:g} s steps, as fast as it computes |",
-        "| crowd model | Menge | ORCA pedestrians on routes, stuck walkers replaced |",
+        f"| crowd model | Menge | ORCA pedestrians on routes (sensing "
+        f"{eng.pedestrian_sensing_range:g} m, time horizon {eng.horizon:g} s), "
+        "stuck walkers replaced |",
         "| robot | differential drive | differential drive, "
         f"wheel axis {eng.wheel_axis:g} m, at most {eng.robot.max_angular_speed:g} rad/s, "
         f"{eng.robot.max_acceleration:g} m/s², {eng.robot.max_angular_acceleration:g} rad/s² |",
-        f"| collision avoidance | learned policy | navground {eng.robot.behavior} "
-        f"(horizon {eng.robot.horizon:g} s"
+        f"| collision avoidance | learned policy | navground {eng.robot.behavior}, "
+        f"sensing {eng.robot_sensing_range:g} m"
         + (
-            ", effective centre"
-            if eng.robot.behavior == "orca" and eng.robot.effective_center
+            f", time horizon {eng.robot.horizon:g} s"
+            + (", effective centre" if eng.robot.effective_center else "")
+            if eng.robot.behavior == "orca"
             else ""
         )
-        + ") |",
+        + " |",
         f"| pedestrian tracking | yes | 360 degrees, {sens.perception_range:g} m, occluded, "
         f"{sens.position_noise:g} m noise, detection {sens.detection_probability:g} |",
         f"| lidar | yes | {eng.lidar_beams} beams, {eng.lidar_range:g} m, "
@@ -234,14 +238,16 @@ def _navigation(
         "Success rate with its 95 % Wilson interval and #CA actions per run as mean (std) "
         "with the 95 % t interval of the mean (clipped at 0), beside the paper's (its "
         "Table 2; it has no true-pose row). Runs end at the goal, a collision "
-        "(people/geometry), the timeout, or stuck (not 0.5 m moved in 30 s); 'stopped' "
+        "(people/geometry), the timeout, or stuck (not 0.5 m moved in 30 s; 'off goal' "
+        "when the robot stands where its estimate puts the goal but is more than the "
+        "tolerance away from it); 'stopped' "
         "counts the runs in which the robot stopped to relocalize because its localizer was "
         "unsure.",
         "",
         "| scene | localizer/planner | runs | success | 95 % CI | paper | #CA mean (std) "
-        "| 95 % CI | paper #CA | collisions (people/geometry) | timeouts | stuck | stopped "
-        "| time to goal (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| 95 % CI | paper #CA | collisions (people/geometry) | timeouts | stuck | off goal "
+        "| stopped | time to goal (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scene in scenes:
         records = [e.record for e in eps if e.scene == scene]
@@ -260,7 +266,8 @@ def _navigation(
                 f"{s['ca_actions_mean']:.1f} ({s['ca_actions_std']:.1f})"
                 f" | {_interval(clo, chi)} | {paper_ca} | {s['collisions']} "
                 f"({s['collisions_people']}/{s['collisions_geometry']}) | {s['timeouts']} | "
-                f"{s['stuck']} | {s['runs_with_stops']} | {_fmt(s['time_to_goal_mean'], 1)} |"
+                f"{s['stuck']} | {s['stopped_off_goal']} | {s['runs_with_stops']} | "
+                f"{_fmt(s['time_to_goal_mean'], 1)} |"
             )
         fig = plot_trajectories(load_scene(scene), records)
         fig.savefig(figures / f"navigation_trajectories_{scene}.png", dpi=100)

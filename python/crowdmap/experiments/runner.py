@@ -30,7 +30,13 @@ from tqdm import tqdm
 
 from crowdmap.errors import InputError
 from crowdmap.experiments.store import ResultStore
-from crowdmap.experiments.sweep import Episode, ReproduceConfig, map_from_bytes, run_episode
+from crowdmap.experiments.sweep import (
+    Episode,
+    ReproduceConfig,
+    map_for,
+    map_from_bytes,
+    run_episode,
+)
 
 BACKENDS = ("local", "ray")
 
@@ -187,16 +193,16 @@ def run_sweep(
             if not todo:
                 continue
             maps = {
-                e.scene: e.blob
+                (e.scene, e.method): e.blob
                 for e in store.episodes("mapping")
                 if e.status == "ok" and e.blob is not None
             }
             jobs, orphans = [], []
             for e in todo:
-                if e.kind in ("localization", "navigation") and e.scene not in maps:
+                if e.kind in ("localization", "navigation") and map_for(e) not in maps:
                     orphans.append(e)
                 else:
-                    jobs.append(_Job(e, maps.get(e.scene)))
+                    jobs.append(_Job(e, maps.get(map_for(e))))
             for e in orphans:
                 store.add(
                     e.key,
@@ -206,7 +212,8 @@ def run_sweep(
                     e.seed,
                     "error",
                     None,
-                    error=f"no flow map: the mapping episode of {e.scene} failed",
+                    error="no flow map: the mapping episode "
+                    f"{'/'.join(filter(None, map_for(e)))} failed",
                 )
                 bar.update(e.kind, ok=False)
             assert runner is not None

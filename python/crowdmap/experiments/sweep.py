@@ -4,8 +4,10 @@ An `Episode` names what to run (kind, scene, method, seed); `run_episode` runs i
 (`ReproduceConfig`, episode, flow map) alone and returns a JSON record, so any process on
 any machine computes the same record. Kinds:
 
-- ``mapping`` (one per scene, seed ``seed + 1000``): the mapping experiment; its robot map
-  is the flow map every later episode of the scene uses;
+- ``mapping`` (seed ``seed + 1000``): per scene, the mapping experiment on the scene's
+  patrol (method ""), whose robot map the scene's localization episodes use, and, when
+  there are navigation runs, a mapping run along the scene's tasks (method ``"tasks"``,
+  `crowdmap.experiments.navigation.task_route`), whose map the navigation episodes use;
 - ``localization`` (per scene and seed): the four localizers on one patrol (Table 1);
 - ``navigation`` (per scene, ``localizer/planner`` and run): one run to a task (Table 2);
 - ``replay`` (per recording given with ``data``): held-out map quality and replay
@@ -28,12 +30,19 @@ from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.localization import METHODS, LocalizationConfig, run_localization
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
-from crowdmap.experiments.navigation import NAV_LOCALIZERS, NavigationConfig, run_navigation
+from crowdmap.experiments.navigation import (
+    NAV_LOCALIZERS,
+    NavigationConfig,
+    navigation_mapping_config,
+    run_navigation,
+)
 from crowdmap.flowmap import FlowMap
 from crowdmap.planning.planners import PLANNERS
 from crowdmap.sim.scene import builtin_scenes, load_scene
 
 KINDS = ("mapping", "localization", "navigation", "replay")
+#: The method of the mapping episode whose map the navigation episodes use.
+TASK_MAP = "tasks"
 
 
 @dataclass(frozen=True)
@@ -118,6 +127,8 @@ class ReproduceConfig:
     def episodes(self) -> list[Episode]:
         """Every episode of the sweep, mapping first."""
         out = [Episode("mapping", s, "", self.seed + 1000) for s in self.scenes]
+        if self.navigation_runs:
+            out += [Episode("mapping", s, TASK_MAP, self.seed + 1000) for s in self.scenes]
         for s in self.scenes:
             for k in range(self.localization_seeds):
                 out.append(Episode("localization", s, "", self.seed + k))
@@ -160,7 +171,8 @@ class Episode:
     scene
         Scene name (for ``replay``, the recording's name).
     method
-        ``"<localizer>/<planner>"`` for navigation, the recording path for replay, else "".
+        ``"<localizer>/<planner>"`` for navigation, the recording path for replay,
+        `TASK_MAP` for the navigation map's mapping run, else "".
     seed
         Seed of the episode.
     run
@@ -232,13 +244,21 @@ def run_episode(
     raise InputError(f"episode kind: expected one of {', '.join(KINDS)}, got {episode.kind!r}")
 
 
+def map_for(episode: Episode) -> tuple[str, str]:
+    """The (scene, method) of the mapping episode whose map `episode` needs."""
+    return (episode.scene, TASK_MAP if episode.kind == "navigation" else "")
+
+
 def _mapping(config: ReproduceConfig, episode: Episode) -> tuple[dict[str, Any], bytes]:
     scene = load_scene(episode.scene)
-    cfg = MappingConfig(
-        mapping_duration=config.mapping_duration,
-        testing_windows=config.testing_windows,
-        episode=config.navigation.episode,
-    )
+    if episode.method == TASK_MAP:
+        cfg = navigation_mapping_config(scene, config.navigation)
+    else:
+        cfg = MappingConfig(
+            mapping_duration=config.mapping_duration,
+            testing_windows=config.testing_windows,
+            episode=config.navigation.episode,
+        )
     result = run_mapping(scene, episode.seed, cfg)
     record = result.summary()
     grid = result.truth_map.grid
