@@ -147,3 +147,26 @@ def test_usage_errors_are_one_line_naming_the_option():
         assert res.stderr.startswith("crowdmap: error: ") and option in res.stderr
     res = crowdmap("map", "--out", Path(__file__).parent)  # a folder, not a file
     assert res.returncode == 2 and "is a folder; expected a file name" in res.stderr
+
+
+def test_outputs_are_checked_before_any_work(tmp_path):
+    """An output that cannot be written fails at once, naming its option, and leaves
+    the other outputs alone (a run file is not replaced before its video fails)."""
+    existing = tmp_path / "run.npz"
+    existing.write_text("keep")
+    blocked = existing / "sub"  # under a file: cannot be created
+    for args, option in (
+        (["simulate", "fountain", "--out", existing, "--video", blocked / "x.gif"], "--video"),
+        (["simulate", "fountain", "--out", blocked / "run.npz"], "--out"),
+        (["map", "--out", blocked / "m.npz"], "--out"),
+        (["map", "--out", tmp_path / "m.npz", "--plot", blocked / "m.png"], "--plot"),
+        (["show-scene", "fountain", "--out", blocked / "s.png"], "--out"),
+        (["experiment", "navigation", "fountain", "--out", existing], "--out"),
+        (["experiment", "mapping", "fountain", "--out", blocked], "--out"),
+        (["reproduce", "--quick", "--out", blocked], "--out"),
+    ):
+        res = crowdmap(*args, cwd=tmp_path)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, (args, res.stderr)
+        assert res.stderr.startswith(f"crowdmap: error: {option} "), res.stderr
+    assert existing.read_text() == "keep"
+    assert not (tmp_path / "m.npz").exists()

@@ -207,3 +207,20 @@ def test_replay_episode_on_a_real_recording(eth_ucy_scene) -> None:
     assert record["odometry"]["rmse"] < 0.5
     assert record["crowd"]["rmse"] < 1.0
     json.dumps(record)
+
+
+def test_a_package_upgrade_is_a_different_configuration(
+    reference: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Results computed with another navground (or numpy, ...) are not resumed into."""
+    import crowdmap.experiments.sweep as sweep
+
+    db = tmp_path / "results.sqlite"
+    db.write_bytes((reference / "results.sqlite").read_bytes())
+    real = sweep.metadata.version
+    monkeypatch.setattr(
+        sweep.metadata, "version", lambda name: "0.0.1" if name == "navground" else real(name)
+    )
+    assert TINY.as_dict()["versions"]["navground"] == "0.0.1"
+    with pytest.raises(InputError, match=r"different configuration \(versions.navground"):
+        ResultStore(db, TINY.hash, TINY.to_json())

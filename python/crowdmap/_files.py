@@ -63,6 +63,33 @@ def read_npz(
         raise file_error(p, None, f"not a readable .npz {what} ({exc})") from None
 
 
+def check_writable(path: Path, option: str, folder: bool = False) -> Path:
+    """`path` if a command may write it there, checked before any work starts.
+
+    Nothing is created. The path must not be a folder (or, with `folder`, a file), its
+    nearest existing ancestor must be a folder this process may write into.
+
+    Raises
+    ------
+    InputError
+        Naming `option` and `path`, with what is wrong.
+    """
+    p = Path(path)
+    if p.exists():
+        if folder and not p.is_dir():
+            raise InputError(f"{option} {p}: is a file; expected a folder")
+        if not folder and p.is_dir():
+            raise InputError(f"{option} {p}: is a folder; expected a file name")
+    ancestor = p if folder and p.is_dir() else p.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"{option} {p}: cannot write here, {ancestor} is a file")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"{option} {p}: cannot write here, no permission in {ancestor}")
+    return p
+
+
 def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
     """Call ``write(binary_file)`` on a temp file beside `path`, then rename it over `path`.
 

@@ -17,6 +17,7 @@ import typer
 from tqdm import tqdm
 
 from crowdmap import cli_plan, cli_reproduce, cli_sim
+from crowdmap._files import check_writable
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -190,7 +191,10 @@ def map_command(
     if plot is not None:
         from crowdmap.plotting import check_figure_path
 
-        check_figure_path(plot)
+        check_figure_path(plot, "--plot")
+    check_writable(out, "--out")
+    if ros is not None:
+        check_writable(ros, "--ros")
     mapper = CrowdMapper(
         resolution=resolution,
         origin=tuple(cli_plan.parse_point(origin, "--origin")),

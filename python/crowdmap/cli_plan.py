@@ -11,6 +11,7 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
+from crowdmap._files import check_writable
 from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.flowmap import FlowMap
@@ -111,6 +112,10 @@ def plan_command(
 
     if sum(x is not None for x in (scene, scene_file, ros_map)) > 1:
         raise InputError("give at most one of --scene, --scene-file and --ros-map")
+    if plot is not None:
+        from crowdmap.plotting import check_figure_path
+
+        check_figure_path(plot, "--plot")
     flow_map = FlowMap.load(map_path)
     s, g = parse_point(start, "--start"), parse_point(goal, "--goal")
     radius = 0.2
@@ -212,6 +217,7 @@ def navigation_command(
         summarize,
     )
 
+    check_writable(out, "--out", folder=True)
     scene = _scene(name, scene_file)
     locs = _names(localizers, NAV_LOCALIZERS, "--localizers")
     plans = _names(planners, PLANNERS, "--planners")

@@ -55,6 +55,7 @@ def reproduce_command(
 
     Rerunning the same command resumes an interrupted run: finished episodes are kept.
     """
+    from crowdmap._files import check_writable
     from crowdmap.experiments.report import write_report
     from crowdmap.experiments.runner import run_sweep
     from crowdmap.experiments.sweep import QUICK, ReproduceConfig
@@ -62,6 +63,7 @@ def reproduce_command(
 
     if workers is not None and workers < 1:
         raise InputError(f"--workers: expected at least 1, got {workers}")
+    check_writable(out, "--out", folder=True)
     config = QUICK if quick else ReproduceConfig()
     if scenes is not None:
         names = tuple(s.strip() for s in scenes.split(",") if s.strip())

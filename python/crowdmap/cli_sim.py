@@ -10,6 +10,7 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
+from crowdmap._files import check_writable
 from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.sim.scene import Scene, builtin_scenes, load_scene
@@ -66,7 +67,7 @@ def show_scene_command(
     from crowdmap.plotting import check_figure_path
     from crowdmap.sim.render import plot_scene
 
-    check_figure_path(out)
+    check_figure_path(out, "--out")
     scene = _scene(name, scene_file)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_scene(scene).savefig(out, dpi=120)
@@ -95,10 +96,11 @@ def simulate_command(
     from crowdmap.sim.patrol import Patrol
     from crowdmap.sim.run import RunFile, RunRecorder
 
+    check_writable(out, "--out")
     if video is not None:
         from crowdmap.sim.render import check_animation_path
 
-        check_animation_path(video)
+        check_animation_path(video, "--video")
     scene = _scene(name, scene_file)
     episode = CrowdEpisode(scene)
     route = scene.robot.patrol or [s[:2] for s in scene.robot.starts]
@@ -153,6 +155,7 @@ def mapping_command(
         save_figures,
     )
 
+    check_writable(out, "--out", folder=True)
     scene = _scene(name, scene_file)
     config = MappingConfig(
         mapping_duration=duration,
@@ -213,6 +216,7 @@ def localization_command(
     )
     from crowdmap.experiments.mapping import MappingConfig, run_mapping
 
+    check_writable(out, "--out", folder=True)
     scene = _scene(name, scene_file)
     config = LocalizationConfig(duration=duration, mapping_duration=mapping_duration)
     runs = []

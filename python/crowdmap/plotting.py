@@ -14,6 +14,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap._files import check_writable
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError, file_error
 from crowdmap.flowmap import FlowMap
@@ -23,14 +24,15 @@ from crowdmap.grid import Grid
 _ARROW_FRACTION = 0.9
 
 
-def check_figure_path(path: str | PathLike[str]) -> Path:
-    """`path` if matplotlib can write an image of its type, else a one-line InputError.
+def check_figure_path(path: str | PathLike[str], option: str = "figure") -> Path:
+    """`path` if matplotlib can write an image of its type there, else a one-line
+    InputError naming `option` (see `crowdmap._files.check_writable`).
 
     Call it before long work, so a typo in an output name fails at once.
     """
     from matplotlib.backend_bases import FigureCanvasBase
 
-    p = Path(path)
+    p = check_writable(Path(path), option)
     kinds = FigureCanvasBase.get_supported_filetypes()
     if p.suffix.lower().lstrip(".") not in kinds:
         raise InputError(

@@ -20,6 +20,7 @@ import hashlib
 import json
 import tempfile
 from dataclasses import asdict, dataclass, field, replace
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,8 @@ from crowdmap.planning.planners import PLANNERS
 from crowdmap.sim.scene import builtin_scenes, load_scene
 
 KINDS = ("mapping", "localization", "navigation", "replay")
+#: The installed packages whose versions can change a sweep's numbers.
+RESULT_PACKAGES = ("numpy", "scipy", "shapely", "navground")
 #: The method of the mapping episode whose map the navigation episodes use.
 TASK_MAP = "tasks"
 
@@ -112,8 +115,11 @@ class ReproduceConfig:
         )
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON form, with the crowdmap version (results of another version differ)."""
-        return {"crowdmap_version": __version__, **asdict(self)}
+        """JSON form, with the versions of crowdmap and of the packages that compute
+        its results (another version may give other numbers, so a sweep is not resumed
+        across an upgrade)."""
+        versions = {name: metadata.version(name) for name in RESULT_PACKAGES}
+        return {"crowdmap_version": __version__, "versions": versions, **asdict(self)}
 
     def to_json(self) -> str:
         """Canonical JSON (sorted keys), what `hash` digests."""

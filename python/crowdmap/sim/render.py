@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from matplotlib.patches import Polygon as PolygonPatch
 
+from crowdmap._files import check_writable
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
 from crowdmap.mapper import CrowdMapper
@@ -126,10 +127,12 @@ def plot_scene(scene: Scene, title: str | None = None, routes: bool = True) -> F
     return fig
 
 
-def check_animation_path(path: Path) -> Path:
-    """`path` if it names a .gif or .mp4 (with ffmpeg on the PATH), else an InputError."""
+def check_animation_path(path: Path, option: str = "animation") -> Path:
+    """`path` if it names a .gif or .mp4 (with ffmpeg on the PATH) that may be written
+    there, else an InputError naming `option`."""
     import shutil
 
+    check_writable(path, option)
     suffix = path.suffix.lower()
     if suffix not in (".gif", ".mp4"):
         raise InputError(f"{path}: expected a .gif or .mp4 animation file")
