@@ -1,7 +1,22 @@
 """Typed stub of the compiled module `crowdmap._core` (Rust, see src/)."""
 
+from typing import Self, final
+
 import numpy as np
 from numpy.typing import NDArray
+
+__all__ = [
+    "DStarLite",
+    "__version__",
+    "astar_cells",
+    "astar_moves",
+    "flow_group_count",
+    "flow_log_likelihood",
+    "flow_mixture_log_likelihood",
+    "kmeans_cells",
+    "lidar_log_likelihood",
+    "select_k",
+]
 
 __version__: str
 
@@ -123,6 +138,7 @@ def flow_mixture_log_likelihood(
     n_modes: NDArray[np.int64],
     presence: NDArray[np.float64],
     eps: float,
+    unwatched: float = 0.0,
 ) -> NDArray[np.float64]:
     """Untempered mixture-model log-likelihood ratio per particle, shape (P,), in
     parallel over particles for large inputs.
@@ -135,7 +151,8 @@ def flow_mixture_log_likelihood(
     where never watched. Each observation with world start in cell c and world direction
     phi adds log(presence_c * sum_k exp(a_k + kappa_k cos(phi - mu_k) - b_k (l - s_k)^2
     + neg_log_ref) + eps) (the sum is 1 for a cell without modes or a presence-only
-    observation), 0 off the grid or where presence < 0. Cell lookup matches
+    observation), ``unwatched`` (a log-ratio in [log eps, 0]; ValueError otherwise) off
+    the grid or where presence < 0. Cell lookup matches
     `crowdmap.grid.Grid.cell_of`. The model is documented in
     `crowdmap.localization.flow_model`.
     """
@@ -214,16 +231,17 @@ def astar_cells(
     blocks) whatever the move; Chebyshev heuristic when 8-connected, Manhattan when
     4-connected. Returns (path, cost) or None."""
 
+@final
 class DStarLite:
     """D* Lite (optimized version) with the costs convention of `astar_moves`."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         costs: NDArray[np.float64],
         start: tuple[int, int],
         goal: tuple[int, int],
         h_scale: float,
-    ) -> None: ...
+    ) -> Self: ...
     def plan(self) -> tuple[NDArray[np.int64], float] | None:
         """Repair the plan; (path, cost) or None if unreachable."""
     def move_start(self, start: tuple[int, int]) -> None:

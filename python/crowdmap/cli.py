@@ -27,7 +27,9 @@ from crowdmap.metrics import held_out_score
 from crowdmap.observations import observations_from_tracks
 from crowdmap.tracks import Tracks
 
-# Choices as enums, which is how typer shows and checks them; values come from the library.
+# Choices as enums, which is how typer shows and checks them; values come from the library,
+# so the members are no literals (hence the ignores: mypy's Enum() wants them written out)
+# and the defaults below take members by name.
 Format = Enum("Format", {f: f for f in FORMATS}, type=str)  # type: ignore[misc]
 Selection = Enum("Selection", {s: s for s in SELECTIONS}, type=str)  # type: ignore[misc]
 Directions = Enum("Directions", {"d" + d: d for d in DIRECTIONS}, type=str)  # type: ignore[misc]
@@ -105,7 +107,7 @@ def map_command(
     out: Annotated[Path, typer.Option("--out", help="Output flow map (.npz).")] = Path(
         "flowmap.npz"
     ),
-    fmt: FormatOpt = Format.obsmat,
+    fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
     dt: Annotated[float, typer.Option("--dt", help="Observation window Δt, s.")] = 1.0,
     stride: Annotated[
@@ -135,7 +137,7 @@ def map_command(
             help="Elbow rule: mean (per-observation WSS < threshold), paper (the paper's "
             "absolute WSS), bic (information criterion).",
         ),
-    ] = Selection.mean,
+    ] = Selection["mean"],
     wss_threshold: Annotated[
         float,
         typer.Option(
@@ -149,7 +151,7 @@ def map_command(
             "--directions",
             help="continuous: cluster mean directions; 8: snap to the 8 compass directions.",
         ),
-    ] = Directions.dcontinuous,
+    ] = Directions["dcontinuous"],
     min_speed: Annotated[
         float,
         typer.Option(
@@ -252,7 +254,7 @@ def _plot(flow_map: FlowMap, data: list[Path] | None, path: Path) -> None:
 def evaluate_map_command(
     map_path: Annotated[Path, typer.Argument(metavar="MAP.npz", help="A crowdmap flow map.")],
     data: DataArg = None,
-    fmt: FormatOpt = Format.obsmat,
+    fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
     start: Annotated[
         float | None,
@@ -315,7 +317,7 @@ def evaluate_map_command(
 def replay_localize_command(
     data: Annotated[Path, typer.Argument(help="A recording (obsmat.txt or a dataset folder).")],
     map_path: Annotated[Path, typer.Option("--map", help="Flow map built before --from (.npz).")],
-    fmt: FormatOpt = Format.obsmat,
+    fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
     start: Annotated[
         float,
@@ -347,18 +349,13 @@ def replay_localize_command(
     if track_id is not None and not np.any(tracks.id == track_id):
         raise InputError(f"--track: {data} has no pedestrian {track_id}")
     result = replay_localize(tracks, flow_map, start + float(tracks.t.min()), track_id, seed=seed)
-    report = {
-        "track": result.track_id,
-        "duration": float(result.time[-1] - result.time[0]),
-        "odometry": result.errors("odometry"),
-        "crowd": result.errors("crowd"),
-    }
+    errors = {method: result.errors(method) for method in ("odometry", "crowd")}
+    duration = float(result.time[-1] - result.time[0])
     if as_json:
-        typer.echo(json.dumps(report))
+        typer.echo(json.dumps({"track": result.track_id, "duration": duration, **errors}))
         return
-    typer.echo(f"track {report['track']}, {report['duration']:.1f} s after t = {start:g} s")
-    for method in ("odometry", "crowd"):
-        e = report[method]
+    typer.echo(f"track {result.track_id}, {duration:.1f} s after t = {start:g} s")
+    for method, e in errors.items():
         typer.echo(
             f"  {method:9s} rmse {e['rmse']:.2f} m   mse {e['mse']:.2f} m²   "
             f"final {e['final_error']:.2f} m   heading {np.rad2deg(e['heading_error']):.1f} deg"

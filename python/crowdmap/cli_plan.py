@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import numpy as np
 import typer
@@ -122,10 +122,10 @@ def plan_command(
     occupancy = None
     extent = flow_map.grid.extent
     if scene is not None or scene_file is not None:
+        from crowdmap.cli_sim import _scene
         from crowdmap.sim.occupancy import occupancy_grid
-        from crowdmap.sim.scene import load_scene
 
-        sc = load_scene(scene_file if scene_file is not None else scene)  # type: ignore[arg-type]
+        sc = _scene(scene, scene_file)  # exactly one of them, checked above
         occupancy, radius, extent = occupancy_grid(sc), sc.robot.radius, sc.bounds
     elif ros_map is not None:
         occupancy = read_ros_map(ros_map)
@@ -251,7 +251,7 @@ def navigation_command(
         f"{'coll.':>5s} {'t.out':>5s} {'stuck':>5s} {'stops':>5s} {'time':>6s}"
     )
     for key, m in summary.items():
-        lo, hi = m["success_ci"]  # type: ignore[misc]
+        lo, hi = cast("tuple[float, float]", m["success_ci"])  # summarize's Wilson interval
         typer.echo(
             f"  {key:30s} {m['success_rate']:8.2f} {f'[{lo:.2f}, {hi:.2f}]':>13s} "
             f"{m['ca_actions_mean']:6.1f} ({m['ca_actions_std']:4.1f}) {m['collisions']:5d} "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import numpy as np
 import typer
@@ -33,9 +33,11 @@ experiment_app = typer.Typer(help="The paper's experiments.", no_args_is_help=Tr
 
 
 def _scene(name: str | None, scene_file: Path | None) -> Scene:
-    if (name is None) == (scene_file is None):
-        raise InputError("give a scene NAME or --scene-file PATH (one of them)")
-    return load_scene(scene_file if scene_file is not None else name)  # type: ignore[arg-type]
+    if name is not None and scene_file is None:
+        return load_scene(name)
+    if name is None and scene_file is not None:
+        return load_scene(scene_file)
+    raise InputError("give a scene NAME or --scene-file PATH (one of them)")
 
 
 def _bar(total: float, desc: str) -> tqdm:
@@ -176,9 +178,10 @@ def mapping_command(
         typer.echo(json.dumps({k: v for k, v in summary.items() if k != "curve"}))
         return
     s = result.summary()
+    coverage = cast(float, s["mapping_coverage"])  # a float, as are the q values
     typer.echo(
         f"{scene.name}: mapping q̂ {s['mapping_q_hat_covered']:.3f} / q "
-        f"{s['mapping_q_covered']:.3f} on the {np.round(100 * s['mapping_coverage'])}% of "
+        f"{s['mapping_q_covered']:.3f} on the {np.round(100 * coverage)}% of "
         f"ground-truth cells mapped; testing q̂ {s['testing_q_hat_covered']:.3f} / q "
         f"{s['testing_q_covered']:.3f} (uninformed q {s['uninformed_q_covered']:.3f})"
     )

@@ -35,7 +35,13 @@ from scipy.special import logsumexp
 from crowdmap._validation import as_array
 from crowdmap.datasets._table import read_table
 from crowdmap.errors import InputError, file_error
-from crowdmap.flowmap import SPEED_STD_MIN, FlowMap, movement_arrays, truncated_normal_logpdf
+from crowdmap.flowmap import (
+    SPEED_STD_MIN,
+    FlowMap,
+    _filled,
+    movement_arrays,
+    truncated_normal_logpdf,
+)
 from crowdmap.geometry import wrap_angle
 
 #: Smallest eigenvalue a component's covariance is given when read, (m/s)² or rad².
@@ -265,8 +271,8 @@ def write_cliff(flow_map: FlowMap, path: str | PathLike[str]) -> Path:
     if r.size == 0:
         raise InputError("flow map: no cell has a mode with a speed to write")
     centres = flow_map.grid.cell_centers()[r, c]
-    kappa = np.nan_to_num(flow_map.mode_kappa[r, c, k], nan=1.0)
-    sd = np.nan_to_num(flow_map.mode_speed_std[r, c, k], nan=0.1)
+    kappa = np.nan_to_num(_filled(flow_map.mode_kappa)[r, c, k], nan=1.0)
+    sd = np.nan_to_num(_filled(flow_map.mode_speed_std)[r, c, k], nan=0.1)
     rows = np.column_stack(
         (
             centres,

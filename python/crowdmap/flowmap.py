@@ -51,7 +51,7 @@ import json
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -171,6 +171,12 @@ def von_mises_logpdf(angle: ArrayLike, mu: ArrayLike, kappa: ArrayLike) -> NDArr
     angle, mu, kappa = (np.asarray(a, dtype=np.float64) for a in (angle, mu, kappa))
     # log I0(kappa) = log(i0e(kappa)) + kappa, without overflow
     return kappa * (np.cos(angle - mu) - 1) - np.log(2 * np.pi * i0e(kappa))
+
+
+def _filled(values: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """`FlowMap.mode_kappa`, `mode_speed_std` or `coverage` of a constructed map, which
+    ``__post_init__`` has filled in where the caller gave None."""
+    return cast("NDArray[np.float64]", values)
 
 
 # ROS map_server trinary values: 254 free, 0 occupied, 205 unknown.
@@ -298,7 +304,7 @@ class FlowMap:
         var = sum n_k (sigma_k^2 + (s_k - mean)^2) / sum n_k. Modes without a speed
         (baseline maps) are left out; `FALLBACK_SPEED` if none is left.
         """
-        speed, std = self.mode_speed, self.mode_speed_std
+        speed, std = self.mode_speed, _filled(self.mode_speed_std)
         ok = ~np.isnan(self.mode_angle) & np.isfinite(speed) & (speed >= 0)
         n = self.mode_count.astype(np.float64)
         if np.sum(n[ok]) <= 0:
@@ -361,9 +367,11 @@ class FlowMap:
         with np.errstate(divide="ignore"):
             terms = (
                 np.log(np.where(usable[has], w[has], 0.0))
-                + von_mises_logpdf(a[has, None], self.mode_angle[r, c], self.mode_kappa[r, c])
+                + von_mises_logpdf(
+                    a[has, None], self.mode_angle[r, c], _filled(self.mode_kappa)[r, c]
+                )
                 + truncated_normal_logpdf(
-                    v[has, None], self.mode_speed[r, c], self.mode_speed_std[r, c]
+                    v[has, None], self.mode_speed[r, c], _filled(self.mode_speed_std)[r, c]
                 )
             )
         terms = np.where(usable[has], terms, -np.inf)
@@ -388,7 +396,7 @@ class FlowMap:
             raise file_error(p, None, "is a folder; expected a file name for the flow map")
         if p.suffix != ".npz":
             p = p.with_name(p.name + ".npz")
-        arrays = {
+        arrays: dict[str, ArrayLike] = {
             "format_version": np.int64(FORMAT_VERSION),
             "origin": np.asarray(self.grid.origin, dtype=np.float64),
             "resolution": np.float64(self.grid.resolution),
@@ -398,12 +406,12 @@ class FlowMap:
             "mode_weight": self.mode_weight,
             "mode_count": self.mode_count,
             "cell_count": self.cell_count,
-            "mode_kappa": self.mode_kappa,
-            "mode_speed_std": self.mode_speed_std,
-            "coverage": self.coverage,
+            "mode_kappa": _filled(self.mode_kappa),
+            "mode_speed_std": _filled(self.mode_speed_std),
+            "coverage": _filled(self.coverage),
             "meta": np.str_(json.dumps(self.meta, sort_keys=True)),
         }
-        atomic_write(p, lambda f: np.savez_compressed(f, **arrays))
+        atomic_write(p, lambda f: np.savez_compressed(f, allow_pickle=False, **arrays))
         return p
 
     @classmethod

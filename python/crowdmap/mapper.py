@@ -61,6 +61,10 @@ MODE_DIRECTIONS = ("mean", "median")
 #: Largest map `CrowdMapper.flow_map` builds, bytes of its arrays (bounds the memory).
 MAX_MAP_BYTES = 2e9
 
+_F64 = NDArray[np.float64]
+#: A clustering's modes (angle, speed, weight, count) and each sample's label (its mode).
+_Modes = tuple[_F64, _F64, _F64, NDArray[np.int64], NDArray[np.intp]]
+
 
 @dataclass
 class _Cell:
@@ -72,7 +76,7 @@ class _Cell:
     count: int = 0
     dirty: bool = True
     # angle, speed, weight, count, kappa, speed std
-    modes: tuple[NDArray[np.float64], ...] | None = None
+    modes: tuple[_F64, _F64, _F64, NDArray[np.int64], _F64, _F64] | None = None
 
 
 class CrowdMapper:
@@ -178,7 +182,10 @@ class CrowdMapper:
     ) -> None:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
-        self.extent = None if extent is None else tuple(float(v) for v in extent)
+        self.extent: tuple[float, float, float, float] | None = None
+        if extent is not None:
+            x_min, y_min, x_max, y_max = (float(v) for v in extent)
+            self.extent = (x_min, y_min, x_max, y_max)
         self.max_clusters = _int_at_least(max_clusters, 1, "max_clusters")
         if self.grid is not None:
             self._check_size(self.grid.shape)
@@ -473,7 +480,7 @@ class CrowdMapper:
     def _cell_index(
         self, xy: NDArray[np.float64]
     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
-        if self.grid is None:
+        if self.grid is None or self.extent is None:  # both None or both set (__init__)
             rows, cols = cell_indices(xy, self.origin, self.resolution)
             return rows, cols, np.ones(xy.shape[0], dtype=bool)
         rows, cols, inside = self.grid.cell_of(xy)
@@ -592,14 +599,17 @@ class CrowdMapper:
         for i, key in enumerate(busy):
             k = chosen[i]
             velocity = samples[i]
-            *modes, labels = _modes(
+            angle, speed, weight, count, labels = _modes(
                 centers[i, k - 1, :k], counts[i, k - 1, :k], mean_speed[i, k - 1, :k], velocity
             )
             if self.mode_direction == "median":
-                modes[0] = _median_directions(velocity, labels, modes[0])
+                angle = _median_directions(velocity, labels, angle)
             if self.directions == "8":
-                *modes, labels = _snap_to_eight(*modes, labels)
-            self._cells[key].modes = (*modes, *_spreads(velocity, labels, modes[0]))
+                angle, speed, weight, count, labels = _snap_to_eight(
+                    angle, speed, weight, count, labels
+                )
+            kappa, speed_std = _spreads(velocity, labels, angle)
+            self._cells[key].modes = (angle, speed, weight, count, kappa, speed_std)
 
     def _meta(self) -> dict[str, Any]:
         return {
@@ -693,7 +703,7 @@ def _modes(
     counts: NDArray[np.int64],
     mean_speed: NDArray[np.float64],
     velocity: NDArray[np.float64],
-) -> tuple[NDArray[Any], ...]:
+) -> _Modes:
     """Mode arrays (angle, speed, weight, count) from one clustering, heaviest first, and
     the label (index into them) of each of the cell's sample velocities (N, 2): its
     nearest centre."""
@@ -747,15 +757,15 @@ def _snap_to_eight(
     speed: NDArray[np.float64],
     weight: NDArray[np.float64],
     count: NDArray[np.int64],
-    labels: NDArray[np.int64],
-) -> tuple[NDArray[Any], ...]:
+    labels: NDArray[np.intp],
+) -> _Modes:
     """Snap mode directions to multiples of pi/4 and merge modes that coincide (and
     relabel the sample velocities accordingly)."""
     sector = np.mod(np.round(angle / (np.pi / 4)).astype(np.int64), 8)
     out_sector, inverse = np.unique(sector, return_inverse=True)
     merged_count = np.bincount(inverse, weights=count).astype(np.int64)
     merged_speed = np.bincount(inverse, weights=speed * count) / merged_count
-    merged_weight = np.bincount(inverse, weights=weight)
+    merged_weight = np.bincount(inverse, weights=weight).astype(np.float64, copy=False)
     order = np.argsort(-merged_count, kind="stable")
     merged_angle = wrap_angle(out_sector * (np.pi / 4))
     rank = np.empty_like(order)

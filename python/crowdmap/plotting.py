@@ -192,7 +192,9 @@ def plot_flow_map(
         zorder=2,
     )
     bar = fig.colorbar(arrows, ax=ax, label="direction (deg, CCW from +x)", shrink=0.8)
-    bar.set_ticks(np.deg2rad([0, 90, 180, 270, 360]), labels=["0", "90", "180", "270", "360"])
+    bar.set_ticks(
+        np.deg2rad([0, 90, 180, 270, 360]).tolist(), labels=["0", "90", "180", "270", "360"]
+    )
     _world_axes(ax, grid)
     n_cells = int(np.sum(flow_map.n_modes > 0))
     ax.set_title(

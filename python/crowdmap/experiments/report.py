@@ -12,7 +12,7 @@ import json
 import math
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -255,8 +255,9 @@ def _navigation(
         out[scene] = summary
         for key in sorted(summary):
             s = summary[key]
-            lo, hi = s["success_ci"]
-            clo, chi = s["ca_actions_ci"]
+            # summarize's (low, high) intervals and means, in its plain dict
+            lo, hi = cast("tuple[float, float]", s["success_ci"])
+            clo, chi = cast("tuple[float, float]", s["ca_actions_ci"])
             paper = PAPER_TABLE2.get(scene, {}).get(key)
             paper_success = f"{paper[0]:.2f}" if paper else "-"
             paper_ca = f"{paper[1]:.1f} ({paper[2]:.1f})" if paper else "-"
@@ -267,7 +268,7 @@ def _navigation(
                 f" | {_interval(clo, chi)} | {paper_ca} | {s['collisions']} "
                 f"({s['collisions_people']}/{s['collisions_geometry']}) | {s['timeouts']} | "
                 f"{s['stuck']} | {s['stopped_off_goal']} | {s['runs_with_stops']} | "
-                f"{_fmt(s['time_to_goal_mean'], 1)} |"
+                f"{_fmt(cast(float, s['time_to_goal_mean']), 1)} |"
             )
         fig = plot_trajectories(load_scene(scene), records)
         fig.savefig(figures / f"navigation_trajectories_{scene}.png", dpi=100)
@@ -329,7 +330,7 @@ def _conclusions(
         )
     if len(table1) > 1:
         amcl_mse = {s: r["amcl"][0] for s, r in table1.items()}
-        worst = max(amcl_mse, key=amcl_mse.get)  # type: ignore[arg-type]
+        worst = max(amcl_mse, key=lambda s: amcl_mse[s])
         others = [table1[s]["amcl"] for s in table1 if s != worst]
         clear = all(_mse_verdict(table1[worst]["amcl"], o) == "disagree" for o in others)
         verdict = ("agree" if worst == "fountain" else "disagree") if clear else "undecided"

@@ -243,10 +243,10 @@ def run_episode(
     if episode.kind == "navigation":
         loc, plan = episode.method.split("/")
         tasks = len(scene.robot.tasks)
-        nav = run_navigation(
+        trip = run_navigation(
             scene, flow_map, loc, plan, episode.run % tasks, episode.seed, config.navigation
         )
-        return nav.record(with_paths=True), None
+        return trip.record(with_paths=True), None
     raise InputError(f"episode kind: expected one of {', '.join(KINDS)}, got {episode.kind!r}")
 
 

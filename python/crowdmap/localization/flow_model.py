@@ -72,7 +72,7 @@ from scipy.special import i0e, log_ndtr
 from crowdmap import _core
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
-from crowdmap.flowmap import FlowMap
+from crowdmap.flowmap import FlowMap, _filled
 
 SCORES = ("mixture", "calibrated", "paper")
 #: ``floor`` when none is given: eps of the mixture score, the uniform weight of the others.
@@ -218,7 +218,7 @@ class FlowMatchingModel:
     def _prepare_mixture(self) -> None:
         fm = self.flow_map
         n = fm.cell_count.astype(np.float64)
-        t = fm.coverage
+        t = _filled(fm.coverage)
         known = np.isfinite(t)
         timed = known & (t > 0)
         a = self.presence_prior
@@ -240,9 +240,9 @@ class FlowMatchingModel:
         order = np.argsort(~usable, axis=2, kind="stable")
         take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
         ok = take(usable)
-        mu, kappa = take(np.nan_to_num(fm.mode_angle)), take(np.nan_to_num(fm.mode_kappa))
+        mu, kappa = take(np.nan_to_num(fm.mode_angle)), take(np.nan_to_num(_filled(fm.mode_kappa)))
         s = take(np.nan_to_num(fm.mode_speed))
-        sd = np.where(ok, take(np.nan_to_num(fm.mode_speed_std, nan=1.0)), 1.0)
+        sd = np.where(ok, take(np.nan_to_num(_filled(fm.mode_speed_std), nan=1.0)), 1.0)
         with np.errstate(divide="ignore"):
             log_w = np.log(np.where(ok, take(np.nan_to_num(w)), 1.0))
         const = (

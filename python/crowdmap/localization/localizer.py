@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -355,7 +355,10 @@ class ParticleLocalizer:
                 pf.estimate().covariance, self.flow.flow_map.grid.resolution
             )
             self.last_tempering = tuple(lams)
-            ll = sum(lam * t for lam, (t, _) in zip(lams, terms, strict=True))
+            # two terms, so the sum is an array, never its start value 0
+            ll = cast(
+                "NDArray[np.float64]", sum(lam * t for lam, (t, _) in zip(lams, terms, strict=True))
+            )
             n = sum(lam * c for lam, (_, c) in zip(lams, terms, strict=True))
         pf.update(ll, n_observations=max(1, round(n)))
 

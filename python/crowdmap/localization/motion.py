@@ -58,10 +58,11 @@ def compose(
     """Apply (rot1, trans, rot2) to `poses`, shape (3,) or (N, 3); the inverse of
     `decompose`. Returns poses of the same shape, heading wrapped to (-pi, pi]."""
     p = np.asarray(poses, dtype=np.float64)
-    heading = p[..., 2] + rot1
-    x = p[..., 0] + trans * np.cos(heading)
-    y = p[..., 1] + trans * np.sin(heading)
-    return np.stack((x, y, wrap_angle(heading + rot2)), axis=-1)
+    r1, t, r2 = (np.asarray(v, dtype=np.float64) for v in (rot1, trans, rot2))
+    heading = p[..., 2] + r1
+    x = p[..., 0] + t * np.cos(heading)
+    y = p[..., 1] + t * np.sin(heading)
+    return np.stack((x, y, wrap_angle(heading + r2)), axis=-1)
 
 
 def noise_std(

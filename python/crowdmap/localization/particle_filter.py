@@ -210,7 +210,8 @@ class ParticleFilter:
         if self.recovery and random_pose is None:
             raise InputError("random_pose: recovery needs a sampler of random poses")
         self.n_particles = int(n_particles)
-        self.alpha = tuple(float(a) for a in alpha)
+        a1, a2, a3, a4 = (float(a) for a in alpha)
+        self.alpha = (a1, a2, a3, a4)
         self.update_min_d, self.update_min_a = float(update_min_d), float(update_min_a)
         self.resample_threshold = float(resample_threshold)
         self.alpha_slow, self.alpha_fast = float(recovery_alpha_slow), float(recovery_alpha_fast)

@@ -171,7 +171,7 @@ class LiveFlow:
         w = wts[inside]
         unit = np.where(moving, v, 0.0)[inside] * w[:, None]
         size = grid.shape[0] * grid.shape[1]
-        n = np.bincount(flat, weights=w, minlength=size)
+        n = np.bincount(flat, weights=w, minlength=size).astype(np.float64, copy=False)
         seen = n > 0
         denom = np.where(seen, n, 1.0)
         direction = np.stack(

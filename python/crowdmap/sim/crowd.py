@@ -213,7 +213,7 @@ class Crowd:
         arrived = np.flatnonzero(near | passed)
         respawned, spots = [], []
         stuck = np.flatnonzero(self._still >= STUCK_AFTER - 1e-9)
-        for i in stuck:
+        for i in stuck.tolist():
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):
                 spot = self._place_on_path(i, np.delete(p, i, axis=0))
@@ -226,7 +226,7 @@ class Crowd:
         self.n_replaced += len(stuck)
         if stuck.size:
             arrived = np.setdiff1d(arrived, stuck)
-        for i in arrived:
+        for i in arrived.tolist():
             self._origin[i] = self._target[i]
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):

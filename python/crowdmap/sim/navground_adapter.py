@@ -73,6 +73,13 @@ def _avoidance(
     return behavior
 
 
+def _behavior(agent: ngsim.Agent) -> core.Behavior:
+    """`agent`'s behaviour (every agent of an `Engine` is made with one)."""
+    behavior = agent.behavior
+    assert behavior is not None
+    return behavior
+
+
 @dataclass(frozen=True)
 class RobotControl:
     """The robot's reactive layer: a navground behaviour on a differential drive.
@@ -272,7 +279,8 @@ class Engine:
             if config.robot.behavior == "dummy"
             else [ngsim.state_estimations.BoundedStateEstimation(range=config.robot_sensing_range)],
         )
-        self.robot.position = robot_pose[:2]
+        # navground's stub gives position its getter's float32 array; it takes any 2-vector
+        self.robot.position = robot_pose[:2]  # type: ignore[assignment]
         self.robot.orientation = float(robot_pose[2])
         rb.target = core.Target.Velocity((0.0, 0.0))
         world.add_agent(self.robot)
@@ -323,7 +331,7 @@ class Engine:
         """Point each pedestrian (N, 2 world, m) at a target; unchanged ones cost nothing."""
         changed = np.flatnonzero(np.any(targets != self._targets, axis=1))
         for i in changed:
-            self._peds[i].behavior.target = core.Target.Point(targets[i], tolerance=0.3)
+            _behavior(self._peds[i]).target = core.Target.Point(targets[i], tolerance=0.3)
         self._targets[changed] = targets[changed]
 
     def teleport(self, indices: NDArray[np.int64], positions: NDArray[np.float64]) -> None:
@@ -337,16 +345,16 @@ class Engine:
 
     def command_robot(self, velocity_world: NDArray[np.float64]) -> None:
         """The robot's desired velocity for the next step, world frame, m/s; ORCA avoids."""
-        self.robot.behavior.target = core.Target.Velocity(
+        _behavior(self.robot).target = core.Target.Velocity(
             (float(velocity_world[0]), float(velocity_world[1]))
         )
 
     def park_robot(self) -> None:
         """Take the robot out of the scene (far away, disabled), so the crowd walks as if
         it had never been there."""
-        self.robot.position = (1e5, 1e5)
+        self.robot.position = (1e5, 1e5)  # type: ignore[assignment]  # navground stub, see __init__
         self.robot.twist = core.Twist2((0.0, 0.0), 0.0)
-        self.robot.behavior.target = core.Target.Velocity((0.0, 0.0))
+        _behavior(self.robot).target = core.Target.Velocity((0.0, 0.0))
         self.robot.enabled = False
         self.world.space_agents_apart(0.0, False, 1)
 

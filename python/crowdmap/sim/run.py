@@ -27,13 +27,14 @@ array              shape         meaning
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from crowdmap._files import atomic_write, read_npz
 from crowdmap.errors import InputError, file_error
@@ -108,7 +109,7 @@ class RunRecorder:
             p = p.with_name(p.name + ".npz")
         peds = _stack(self._peds, 4)
         seen = _stack(self._seen, 3)
-        arrays = {
+        arrays: dict[str, ArrayLike] = {
             "format_version": np.int64(FORMAT_VERSION),
             "scene": np.str_(self.scene.model_dump_json()),
             "config": np.str_(json.dumps(self.config.as_dict())),
@@ -126,7 +127,7 @@ class RunRecorder:
             "collision_t": np.asarray([c[0] for c in self._collisions], dtype=np.float64),
             "collision_kind": np.asarray([c[1] for c in self._collisions], dtype=np.str_),
         }
-        atomic_write(p, lambda f: np.savez_compressed(f, **arrays))
+        atomic_write(p, lambda f: np.savez_compressed(f, allow_pickle=False, **arrays))
         return p
 
 
@@ -163,7 +164,9 @@ class RunFile:
         data = read_npz(p, _ARRAYS, FORMAT_VERSION, "crowdmap run")
         try:
             scene = Scene.model_validate_json(str(data["scene"]))
-            fields = {k: data[k] for k in _ARRAYS if k not in ("format_version", "scene")}
+            fields: dict[str, Any] = {
+                k: data[k] for k in _ARRAYS if k not in ("format_version", "scene")
+            }
             fields["config"] = json.loads(str(fields["config"]))
             fields["seed"] = int(fields["seed"])
             return cls(scene=scene, **fields)
@@ -175,7 +178,7 @@ class RunFile:
         return Tracks.from_unsorted(self.ped_id, self.ped_t, self.ped_xy, source="simulation")
 
 
-def _stack(rows: list[tuple[NDArray, ...]], width: int) -> list[NDArray]:
+def _stack(rows: Sequence[tuple[NDArray, ...]], width: int) -> list[NDArray]:
     """Concatenate per-step tuples of arrays column by column."""
     if not rows:
         return [np.empty(0)] * width

@@ -117,7 +117,7 @@ class Region(_Model):
 
 class LoopRoute(_Model):
     loop: list[XY] = Field(min_length=2)
-    width: float = Field(1.0, ge=0)
+    width: float = Field(default=1.0, ge=0)
     keep_right: float = 0.0
 
 
@@ -126,7 +126,7 @@ class FlowRoute(_Model):
     sinks: list[Region] = Field(min_length=1)
     via: list[XY] = []
     paired: bool = False
-    width: float = Field(1.0, ge=0)
+    width: float = Field(default=1.0, ge=0)
     keep_right: float = 0.0
 
     @model_validator(mode="after")
@@ -144,7 +144,7 @@ class FlowRoute(_Model):
 
 class Speed(_Model):
     mean: Positive = 1.3
-    std: float = Field(0.2, ge=0)
+    std: float = Field(default=0.2, ge=0)
     min: Positive = 0.5
     max: Positive = 1.8
 
@@ -157,7 +157,7 @@ class Speed(_Model):
 
 class PedestrianGroup(_Model):
     name: str
-    count: int | None = Field(None, ge=1)
+    count: int | None = Field(default=None, ge=1)
     density: Positive | None = None
     radius: Positive = 0.25
     speed: Speed = Speed()
@@ -264,14 +264,13 @@ class Scene(_Model):
         for wall in self.walls:
             out += list(pairwise(wall))
         for o in self.obstacles:
-            ring = (
-                o.polygon
-                if o.polygon is not None
-                else list(
-                    Point(o.circle.center).buffer(o.circle.radius, quad_segs=4).exterior.coords
-                )  # type: ignore[union-attr]
-            )
-            out += list(pairwise([tuple(p) for p in ring]))
+            if o.polygon is not None:
+                ring = o.polygon
+            else:
+                assert o.circle is not None  # ObstacleSpec holds exactly one of the two
+                disc = Point(o.circle.center).buffer(o.circle.radius, quad_segs=4)
+                ring = list(disc.exterior.coords)
+            out += list(pairwise([(x, y) for x, y in ring]))
         return np.asarray(out, dtype=np.float64).reshape(-1, 2, 2)
 
 

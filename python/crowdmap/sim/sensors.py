@@ -300,7 +300,7 @@ def _crosses_segments(
     t_num = t_num * sign
     u_num = u_num * sign
     hit = (den > 0) & (t_num >= 0) & (t_num <= den) & (u_num >= 0) & (u_num <= den)
-    return hit.any(axis=1)
+    return np.any(hit, axis=1)
 
 
 def _blocked_by_people(
@@ -328,7 +328,7 @@ def _blocked_by_people(
     # Squared distance from c_j to its projection t * c_i on the sight line to i.
     d2 = dist2[None, :] - 2.0 * t * dot + t * t * dist2[:, None]
     closer = dist2[None, :] < dist2[:, None]
-    return (closer & (d2 < (radius * radius)[None, :])).any(axis=1)
+    return np.any(closer & (d2 < (radius * radius)[None, :]), axis=1)
 
 
 # ---------------------------------------------------------------------------- odometry
