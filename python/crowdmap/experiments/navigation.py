@@ -591,7 +591,7 @@ def _clipped_at_zero(interval: tuple[float, float]) -> tuple[float, float]:
     return (max(0.0, lo) if math.isfinite(lo) else lo, hi)
 
 
-def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
+def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     """Table 2 and companions, keyed ``"<localizer>/<planner>"``.
 
     Per key: ``runs``, ``success_rate`` and ``success_ci`` (Wilson 95 %),
@@ -604,7 +604,7 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
     ``path_length_mean``, ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
     ``localization_rmse_mean``.
     """
-    groups: dict[str, list[dict[str, object]]] = {}
+    groups: dict[str, list[dict[str, Any]]] = {}
     for r in records:
         groups.setdefault(f"{r['localizer']}/{r['planner']}", []).append(r)
     out: dict[str, dict[str, object]] = {}
@@ -614,8 +614,8 @@ def summarize(records: list[dict[str, object]]) -> dict[str, dict[str, object]]:
         reasons = [str(r["reason"]) for r in rows]
         ca = np.array([float(r["ca_actions"]) for r in rows])
 
-        def mean(name: str, subset: list[dict[str, object]] = rows) -> float:
-            vals = [float(r[name]) for r in subset]  # type: ignore[arg-type]
+        def mean(name: str, subset: list[dict[str, Any]] = rows) -> float:
+            vals = [float(r[name]) for r in subset]
             return float(np.mean(vals)) if vals else math.nan
 
         out[key] = {
