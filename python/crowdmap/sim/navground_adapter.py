@@ -94,11 +94,13 @@ class RobotControl:
         One of `ROBOT_BEHAVIORS`: ``"orca"`` (van den Berg et al. 2011), ``"hrvo"``
         (Snape et al. 2011), ``"hl"`` (human-like, Guzzi et al. 2013), ``"social_force"``
         (Helbing & Molnar 1995) or ``"dummy"`` (no avoidance, a reference). The default,
-        HL, had the most successes in the densest scene of the behaviours that avoid
-        anyone run with the drive's limits, never froze, and the fewest
-        collision-avoidance actions
-        (``benchmarks/controller_comparison.py`` on crowd seeds 100-111, not the
-        reported ones; the README gives the table).
+        ORCA, is what the simulated pedestrians run: ORCA shares the avoidance of each
+        pair between both agents, so a robot that does not take its half is run into
+        by the people who expect it to (with HL, the contacts were faster pedestrians
+        reaching the robot from behind while it moved with the flow). With the drive's
+        limits it had the most successes of every behaviour in
+        ``benchmarks/controller_comparison.py`` (crowd seeds 100-111, not the reported
+        ones; the README gives the table).
     effective_center
         ORCA only: plan for a point ahead of the wheel axis, navground's handling of a
         non-holonomic robot (otherwise ORCA plans holonomic velocities that the drive
@@ -116,7 +118,7 @@ class RobotControl:
         Extra clearance kept from people and walls, m.
     """
 
-    behavior: str = "hl"
+    behavior: str = "orca"
     effective_center: bool = False
     max_angular_speed: float = 2.5
     max_acceleration: float = 2.5
