@@ -1,4 +1,4 @@
-"""``crowdmap reproduce``: the whole evaluation in one command (registered by `cli`)."""
+"""``crowdmap reproduce``: the whole evaluation in one command."""
 
 from __future__ import annotations
 

@@ -1,13 +1,8 @@
-"""The ``crowdmap`` command line.
-
-User errors (bad files, bad options) print one line to stderr and exit with status 2;
-anything else is a bug and keeps its traceback.
-"""
+"""``crowdmap map``, ``evaluate-map`` and ``replay-localize``: maps from recorded crowds."""
 
 from __future__ import annotations
 
 import json
-import sys
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
@@ -16,8 +11,8 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
-from crowdmap import cli_plan, cli_reproduce, cli_sim
 from crowdmap._files import check_writable
+from crowdmap.cli._common import JsonOpt, parse_point, strict_json
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -30,42 +25,14 @@ from crowdmap.tracks import Tracks
 # Choices as enums, which is how typer shows and checks them; values come from the library,
 # so the members are no literals (hence the ignores: mypy's Enum() wants them written out)
 # and the defaults below take members by name.
+# Choices as enums, which is how typer shows and checks them; values come from the library,
+# so the members are no literals (hence the ignores: mypy's Enum() wants them written out)
+# and the defaults below take members by name.
 Format = Enum("Format", {f: f for f in FORMATS}, type=str)  # type: ignore[misc]
+
 Selection = Enum("Selection", {s: s for s in SELECTIONS}, type=str)  # type: ignore[misc]
+
 Directions = Enum("Directions", {"d" + d: d for d in DIRECTIONS}, type=str)  # type: ignore[misc]
-
-app = typer.Typer(
-    help="Crowd-flow maps from pedestrian tracks and simulated crowds: build, score, plot.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-)
-
-
-def _print_version(value: bool) -> None:
-    if value:
-        from crowdmap import __version__
-
-        typer.echo(f"crowdmap {__version__}")
-        raise typer.Exit()
-
-
-@app.callback()
-def _options(
-    version: Annotated[
-        bool,
-        typer.Option(
-            "--version",
-            "-V",
-            callback=_print_version,
-            is_eager=True,
-            help="Print the version and exit.",
-        ),
-    ] = False,
-) -> None:
-    """Crowd-flow maps from pedestrian tracks and simulated crowds: build, score, plot."""
-
 
 DataArg = Annotated[
     list[Path] | None,
@@ -75,6 +42,7 @@ DataArg = Annotated[
         show_default=False,
     ),
 ]
+
 FormatOpt = Annotated[
     Format,
     typer.Option(
@@ -83,6 +51,7 @@ FormatOpt = Annotated[
         "(ATC shopping-centre CSV, 6 or 8 columns).",
     ),
 ]
+
 FrameRateOpt = Annotated[
     float | None,
     typer.Option(
@@ -101,7 +70,6 @@ def _load_tracks(paths: list[Path], fmt: str, frame_rate: float | None) -> list[
     ]
 
 
-@app.command("map")
 def map_command(
     data: DataArg = None,
     out: Annotated[Path, typer.Option("--out", help="Output flow map (.npz).")] = Path(
@@ -199,7 +167,7 @@ def map_command(
         check_writable(ros, "--ros")
     mapper = CrowdMapper(
         resolution=resolution,
-        origin=tuple(cli_plan.parse_point(origin, "--origin")),
+        origin=tuple(parse_point(origin, "--origin")),
         max_clusters=max_clusters,
         selection=selection.value,
         wss_threshold=wss_threshold,
@@ -250,7 +218,6 @@ def _plot(flow_map: FlowMap, data: list[Path] | None, path: Path) -> None:
     typer.echo(f"{path}: flow map figure")
 
 
-@app.command("evaluate-map")
 def evaluate_map_command(
     map_path: Annotated[Path, typer.Argument(metavar="MAP.npz", help="A crowdmap flow map.")],
     data: DataArg = None,
@@ -278,7 +245,7 @@ def evaluate_map_command(
     gamma: Annotated[
         float, typer.Option("--gamma", min=0.0, help="Penalty per extra direction in q.")
     ] = 0.5,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Score held-out observations against a map: mean q_hat, q, coverage, directions."""
     if not data:
@@ -302,7 +269,7 @@ def evaluate_map_command(
             err=True,
         )
     if as_json:
-        typer.echo(json.dumps(cli_plan.strict_json(result)))
+        typer.echo(json.dumps(strict_json(result)))
         return
     typer.echo(
         f"q_hat {score.q_hat:.3f}   q {score.q:.3f}   coverage {score.coverage:.3f}   "
@@ -313,7 +280,6 @@ def evaluate_map_command(
     )
 
 
-@app.command("replay-localize")
 def replay_localize_command(
     data: Annotated[Path, typer.Argument(help="A recording (obsmat.txt or a dataset folder).")],
     map_path: Annotated[Path, typer.Option("--map", help="Flow map built before --from (.npz).")],
@@ -336,7 +302,7 @@ def replay_localize_command(
         ),
     ] = "auto",
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Localize a virtual robot walking a recorded pedestrian's path, from the crowd alone."""
     from crowdmap.experiments.replay import replay_localize
@@ -362,44 +328,8 @@ def replay_localize_command(
         )
 
 
-cli_sim.register(app)
-cli_plan.register(app, cli_sim.experiment_app)
-cli_reproduce.register(app)
-
-
-def main() -> None:
-    """Entry point of the ``crowdmap`` script."""
-    # typer carries its own copy of click; its usage errors are not importable from typer
-    from typer._click.exceptions import NoArgsIsHelpError, UsageError
-
-    try:
-        try:
-            code = app(standalone_mode=False)
-        except NoArgsIsHelpError as exc:
-            exc.show()  # the command's help
-            sys.exit(exc.exit_code)
-        except UsageError as exc:  # a bad option or value: in the one error style
-            hint = f"{exc.ctx.command_path} -h" if exc.ctx is not None else "crowdmap -h"
-            typer.echo(f"crowdmap: error: {exc.format_message()} (see {hint})", err=True)
-            sys.exit(2)
-        except typer.Abort:  # end of input at a prompt
-            typer.echo("crowdmap: aborted", err=True)
-            sys.exit(1)
-        if code == 130:  # typer turns Ctrl-C into exit code 130 itself
-            typer.echo("crowdmap: interrupted", err=True)
-        sys.exit(code if isinstance(code, int) else 0)
-    except (InputError, OSError) as exc:
-        message = (
-            str(exc)
-            if isinstance(exc, InputError)
-            else f"{exc.filename or ''}: {exc.strerror or exc}"
-        )
-        typer.echo(f"crowdmap: error: {message}", err=True)
-        sys.exit(2)
-    except KeyboardInterrupt:
-        typer.echo("crowdmap: interrupted", err=True)
-        sys.exit(130)  # 128 + SIGINT, the shell's convention
-
-
-if __name__ == "__main__":
-    main()
+def register(app: typer.Typer) -> None:
+    """Add the commands to the main `app`."""
+    app.command("map")(map_command)
+    app.command("evaluate-map")(evaluate_map_command)
+    app.command("replay-localize")(replay_localize_command)
