@@ -141,10 +141,16 @@ def test_usage_errors_are_one_line_naming_the_option():
         (["map", "--max-clusters", "0"], "'--max-clusters'"),
         (["map", "--format", "nope"], "'--format'"),
         (["map", "--bogus"], "--bogus"),
+        (
+            ["plan", "--map", "m.npz", "--start", "1,1", "--goal", "2,2", "--planner", "x"],
+            "'--planner'",
+        ),
     ):
         res = crowdmap(*args)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert res.stderr.startswith("crowdmap: error: ") and option in res.stderr
+    plan_help = crowdmap("plan", "-h").stdout
+    assert "<astar-shortest|" in plan_help and "<admissible|paper>" in plan_help  # choices shown
     res = crowdmap("map", "--out", Path(__file__).parent)  # a folder, not a file
     assert res.returncode == 2 and "is a folder; expected a file name" in res.stderr
 

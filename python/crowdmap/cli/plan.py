@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -12,12 +13,13 @@ import typer
 from crowdmap.cli._common import JsonOpt, parse_point, scene_from
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
-from crowdmap.planning.costmap import Costmap
+from crowdmap.planning.costmap import HEURISTICS, Costmap
 from crowdmap.planning.planners import PLANNERS, Plan
 
-PlannerOpt = Annotated[
-    str, typer.Option("--planner", help=f"One of: {', '.join(PLANNERS)}.", show_default=True)
-]
+# Choices as enums, which is how typer shows and checks them (see cli.recordings).
+Planner = Enum("Planner", {p: p for p in PLANNERS}, type=str)  # type: ignore[misc]
+Heuristic = Enum("Heuristic", {h: h for h in HEURISTICS}, type=str)  # type: ignore[misc]
+PlannerOpt = Annotated[Planner, typer.Option("--planner", help="The planner.")]
 
 
 def plan_command(
@@ -36,7 +38,7 @@ def plan_command(
         Path | None,
         typer.Option("--ros-map", help="Static layer from a map_server YAML.", show_default=False),
     ] = None,
-    planner: PlannerOpt = "crowdplanner",
+    planner_choice: PlannerOpt = Planner["crowdplanner"],
     resolution: Annotated[
         float, typer.Option("--resolution", min=0.01, help="Planning cell, m.")
     ] = 0.5,
@@ -53,8 +55,9 @@ def plan_command(
         bool, typer.Option("--snap", help="Move a blocked start/goal to the nearest free cell.")
     ] = False,
     heuristic: Annotated[
-        str, typer.Option("--heuristic", help="admissible (c_min x distance) or paper.")
-    ] = "admissible",
+        Heuristic,
+        typer.Option("--heuristic", help="admissible (c_min x octile distance) or paper (octile)."),
+    ] = Heuristic["admissible"],
     plot: Annotated[
         Path | None,
         typer.Option(
@@ -69,6 +72,8 @@ def plan_command(
     (the paper's flow-only mode: cells where nobody was seen are blocked).
     """
     from crowdmap.grid import Grid
+
+    planner = str(planner_choice.value)
     from crowdmap.planning import CostParams, make_planner, read_ros_map
 
     if sum(x is not None for x in (scene, scene_file, ros_map)) > 1:
@@ -91,7 +96,7 @@ def plan_command(
         occupancy = read_ros_map(ros_map)
         extent = occupancy[0].extent
     params = CostParams(
-        heuristic=heuristic, unobserved_penalty=np.inf if occupancy is None else 1.0
+        heuristic=heuristic.value, unobserved_penalty=np.inf if occupancy is None else 1.0
     )
     grid = Grid.from_extent(extent, resolution)
     costmap = Costmap.build(

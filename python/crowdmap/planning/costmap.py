@@ -58,6 +58,11 @@ OFFSETS = np.array(
 )
 
 
+#: The A* / D* Lite heuristics: c_min x octile distance (admissible), or the paper's
+#: plain octile distance.
+HEURISTICS = ("admissible", "paper")
+
+
 @dataclass(frozen=True)
 class CostParams:
     """Weights of the move cost (see the module docstring).
@@ -98,7 +103,7 @@ class CostParams:
             raise InputError(f"unobserved_penalty: expected a number >= 0 or inf, got {penalty!r}")
         if not (np.isfinite(self.live_prior) and self.live_prior > 0):
             raise InputError(f"live_prior: expected a number > 0, got {self.live_prior!r}")
-        if self.heuristic not in ("admissible", "paper"):
+        if self.heuristic not in HEURISTICS:
             raise InputError(f"heuristic: expected 'admissible' or 'paper', got {self.heuristic!r}")
 
 
