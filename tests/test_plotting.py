@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from crowdmap import CrowdMapper, InputError, observations_from_tracks
@@ -58,9 +60,37 @@ def test_read_homography_rejects_bad_files(tmp_path):
         read_homography(bad)
 
 
-def test_loss_heatmap(corridor_map):
-    loss = map_quality(corridor_map, corridor_map).loss
-    fig = plot_loss_heatmap(loss, corridor_map.grid)
-    assert isinstance(fig, Figure)
+def test_loss_heatmap_tells_unmapped_from_wrong(corridor_map):
+    """A map that knows nothing of half the corridor: those cells have loss 1 and are
+    drawn grey, not in the red of a totally wrong cell; the mapped half keeps its
+    colours."""
+    half = corridor_map.grid.cell_centers()[..., 0] < np.median(
+        corridor_map.grid.cell_centers()[..., 0]
+    )
+    gone = half[..., None]
+    blind = replace(
+        corridor_map,
+        mode_angle=np.where(gone, np.nan, corridor_map.mode_angle),
+        mode_speed=np.where(gone, np.nan, corridor_map.mode_speed),
+        mode_weight=np.where(gone, np.nan, corridor_map.mode_weight),
+        mode_count=np.where(gone, 0, corridor_map.mode_count),
+        mode_kappa=None,
+        mode_speed_std=None,
+    )
+    quality = map_quality(blind, corridor_map)
+    has = corridor_map.n_modes > 0
+    assert quality.unmapped.any() and np.array_equal(quality.unmapped, half & has)
+    assert np.all(quality.loss[quality.unmapped] == 1.0)
+    fig = plot_loss_heatmap(quality.loss, corridor_map.grid, unmapped=quality.unmapped)
+    ax = fig.axes[0]
+    grey, colour = (im.get_array() for im in ax.get_images())
+    # the coloured layer leaves unmapped cells out, the grey layer shows only them
+    assert np.all(
+        np.ma.getmaskarray(colour)[quality.unmapped] | np.isnan(colour.data)[quality.unmapped]
+    )
+    assert np.array_equal(~np.isnan(np.ma.filled(grey, np.nan)), quality.unmapped)
+    assert "not mapped" in fig.axes[1].get_ylabel()
     with pytest.raises(InputError, match="shape"):
-        plot_loss_heatmap(loss[:1], corridor_map.grid)
+        plot_loss_heatmap(quality.loss[:1], corridor_map.grid)
+    with pytest.raises(InputError, match="unmapped"):
+        plot_loss_heatmap(quality.loss, corridor_map.grid, unmapped=quality.unmapped[:1])

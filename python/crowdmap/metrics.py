@@ -182,6 +182,10 @@ class MapQuality:
         to say); NaN when nothing is covered.
     loss
         1 - q_hat per cell on the reference's grid; NaN where the reference has no modes.
+        A reference cell the map has no direction for has loss 1, as a totally wrong one.
+    unmapped
+        Reference grid shape: True where the reference has modes and the map none (the
+        cells whose loss of 1 means "not mapped" rather than "wrong").
     """
 
     q_hat: float
@@ -190,6 +194,7 @@ class MapQuality:
     q_hat_covered: float
     q_covered: float
     loss: NDArray[np.float64]
+    unmapped: NDArray[np.bool_]
 
 
 def map_quality(flow_map: FlowMap, reference: FlowMap, gamma: float = 0.5) -> MapQuality:
@@ -219,6 +224,8 @@ def map_quality(flow_map: FlowMap, reference: FlowMap, gamma: float = 0.5) -> Ma
     covered = np.any(~np.isnan(map_angle), axis=1)
     loss = np.full(reference.grid.shape, np.nan)
     loss[has] = 1.0 - cell_q_hat
+    unmapped = np.zeros(reference.grid.shape, dtype=bool)
+    unmapped[has] = ~covered
     return MapQuality(
         q_hat=float(cell_q_hat.mean()),
         q=float(cell_q.mean()),
@@ -226,6 +233,7 @@ def map_quality(flow_map: FlowMap, reference: FlowMap, gamma: float = 0.5) -> Ma
         q_hat_covered=float(cell_q_hat[covered].mean()) if covered.any() else float("nan"),
         q_covered=float(cell_q[covered].mean()) if covered.any() else float("nan"),
         loss=loss,
+        unmapped=unmapped,
     )
 
 

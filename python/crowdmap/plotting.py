@@ -205,7 +205,12 @@ def plot_flow_map(
     return fig
 
 
-def plot_loss_heatmap(loss: ArrayLike, grid: Grid, title: str | None = None) -> Figure:
+def plot_loss_heatmap(
+    loss: ArrayLike,
+    grid: Grid,
+    title: str | None = None,
+    unmapped: ArrayLike | None = None,
+) -> Figure:
     """Heatmap of a per-cell loss (for example 1 - q_hat from `crowdmap.metrics.map_quality`).
 
     Parameters
@@ -214,6 +219,12 @@ def plot_loss_heatmap(loss: ArrayLike, grid: Grid, title: str | None = None) -> 
         Shape ``grid.shape``, values in [0, 1], NaN where undefined (drawn blank).
     grid
         The grid the loss lives on.
+    title
+        Figure title (default: the mean loss).
+    unmapped
+        Optional boolean mask of ``grid.shape``: cells the map has nothing for
+        (`MapQuality.unmapped`), drawn grey instead of in the colour of their loss, so
+        that "not mapped" is not mistaken for "wrong".
     """
     arr = np.asarray(loss, dtype=np.float64)
     if arr.shape != grid.shape:
@@ -221,8 +232,18 @@ def plot_loss_heatmap(loss: ArrayLike, grid: Grid, title: str | None = None) -> 
     fig = Figure(figsize=_figsize(grid), layout="constrained")
     ax = fig.add_subplot()
     x0, y0, x1, y1 = grid.extent
-    im = ax.imshow(arr, extent=(x0, x1, y0, y1), origin="lower", cmap="RdYlGn_r", vmin=0, vmax=1)
-    fig.colorbar(im, ax=ax, label="loss 1 - q_hat (white: undefined)", shrink=0.8)
+    shown = arr
+    label = "loss 1 - q_hat (white: undefined)"
+    if unmapped is not None:
+        mask = np.asarray(unmapped, dtype=bool)
+        if mask.shape != grid.shape:
+            raise InputError(f"unmapped: expected shape {grid.shape}, got {mask.shape}")
+        shown = np.where(mask, np.nan, arr)
+        grey = np.where(mask, 1.0, np.nan)
+        ax.imshow(grey, extent=(x0, x1, y0, y1), origin="lower", cmap="Greys", vmin=0, vmax=2.5)
+        label = "loss 1 - q_hat (grey: not mapped, white: undefined)"
+    im = ax.imshow(shown, extent=(x0, x1, y0, y1), origin="lower", cmap="RdYlGn_r", vmin=0, vmax=1)
+    fig.colorbar(im, ax=ax, label=label, shrink=0.8)
     _world_axes(ax, grid)
     ax.set_title(title or f"map loss per cell (mean {np.nanmean(arr):.3f})")
     return fig

@@ -267,5 +267,6 @@ def save_figures(result: MappingResult, out_dir: Path, title: str) -> list[Path]
         result.testing[-1].loss,
         result.truth_map.grid,
         title=f"{title}: loss 1 - q̂ of the final map, last testing window",
+        unmapped=result.testing[-1].unmapped,
     ).savefig(heat, dpi=120)
     return [curve, heat]

@@ -155,7 +155,14 @@ def _mapping(eps: list[StoredEpisode], figures: Path) -> list[str]:
         ax.plot(r["curve"]["t"], r["curve"]["coverage"], ls="--", label=f"{e.scene} coverage")
         loss = np.array(r["loss"]["values"], dtype=np.float64)
         grid = Grid(tuple(r["loss"]["origin"]), r["loss"]["resolution"], loss.shape)
-        heat = plot_loss_heatmap(loss, grid, title=f"{e.scene}: map loss per cell")
+        # results files written before the mask was recorded draw unmapped cells as loss 1
+        unmapped = r["loss"].get("unmapped")
+        heat = plot_loss_heatmap(
+            loss,
+            grid,
+            title=f"{e.scene}: map loss per cell",
+            unmapped=None if unmapped is None else np.array(unmapped, dtype=bool),
+        )
         heat.savefig(figures / f"mapping_loss_{e.scene}.png", dpi=100)
     ax.set_xlabel("mapping time (s)")
     ax.set_ylabel("share")

@@ -268,11 +268,14 @@ def _mapping(config: ReproduceConfig, episode: Episode) -> tuple[dict[str, Any],
     result = run_mapping(scene, episode.seed, cfg)
     record = result.summary()
     grid = result.truth_map.grid
-    loss = result.testing[-1].loss if result.testing else result.mapping[-1].loss
+    quality = result.testing[-1] if result.testing else result.mapping[-1]
     record["loss"] = {
         "origin": list(grid.origin),
         "resolution": grid.resolution,
-        "values": [[None if np.isnan(v) else round(float(v), 3) for v in row] for row in loss],
+        "values": [
+            [None if np.isnan(v) else round(float(v), 3) for v in row] for row in quality.loss
+        ],
+        "unmapped": quality.unmapped.tolist(),
     }
     return record, map_bytes(result.robot_map)
 
