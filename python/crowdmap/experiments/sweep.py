@@ -131,19 +131,23 @@ class ReproduceConfig:
         return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
 
     def episodes(self) -> list[Episode]:
-        """Every episode of the sweep, mapping first."""
+        """Every episode of the sweep, in the order they are started: mapping first, then
+        the replays and localization, then navigation run by run (run i in every scene
+        and combination before run i + 1), so that a sweep stopped early holds the same
+        number of runs, give or take one, in every cell of Table 2."""
         out = [Episode("mapping", s, "", self.seed + 1000) for s in self.scenes]
         if self.navigation_runs:
             out += [Episode("mapping", s, TASK_MAP, self.seed + 1000) for s in self.scenes]
+        for path in self.data:
+            out.append(Episode("replay", recording_name(path), path, self.seed))
         for s in self.scenes:
             for k in range(self.localization_seeds):
                 out.append(Episode("localization", s, "", self.seed + k))
-            for i in range(self.navigation_runs):
+        for i in range(self.navigation_runs):
+            for s in self.scenes:
                 for loc in self.localizers:
                     for plan in self.planners:
                         out.append(Episode("navigation", s, f"{loc}/{plan}", self.seed + i, i))
-        for path in self.data:
-            out.append(Episode("replay", recording_name(path), path, self.seed))
         return out
 
 
