@@ -10,6 +10,8 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 pub mod astar;
+pub mod cells;
+mod cells_bindings;
 pub mod dstar;
 pub mod elbow;
 pub mod flow;
@@ -446,6 +448,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(planning_bindings::astar_moves, m)?)?;
     m.add_function(wrap_pyfunction!(planning_bindings::astar_cells, m)?)?;
     m.add_class::<planning_bindings::DStarLite>()?;
+    m.add_class::<cells_bindings::CellStore>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -347,7 +347,8 @@ def spy_on_core(monkeypatch) -> list[int]:
         calls.append(len(offsets) - 1)
         return real(points, offsets, *args, **kwargs)
 
-    monkeypatch.setattr(mapper_module, "_core", SimpleNamespace(kmeans_cells=spy))
+    core = SimpleNamespace(kmeans_cells=spy, CellStore=mapper_module._core.CellStore)
+    monkeypatch.setattr(mapper_module, "_core", core)
     return calls
 
 

@@ -32,8 +32,8 @@ Deviations from the paper, and why:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -62,21 +62,6 @@ MODE_DIRECTIONS = ("mean", "median")
 MAX_MAP_BYTES = 2e9
 
 _F64 = NDArray[np.float64]
-#: A clustering's modes (angle, speed, weight, count) and each sample's label (its mode).
-_Modes = tuple[_F64, _F64, _F64, NDArray[np.int64], NDArray[np.intp]]
-
-
-@dataclass
-class _Cell:
-    """One cell's state: its bounded sample and its last clustering."""
-
-    priority: NDArray[np.uint64] = field(default_factory=lambda: np.empty(0, np.uint64))
-    velocity: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
-    time: NDArray[np.float64] = field(default_factory=lambda: np.empty(0))  # NaN: unknown
-    count: int = 0
-    dirty: bool = True
-    # angle, speed, weight, count, kappa, speed std
-    modes: tuple[_F64, _F64, _F64, NDArray[np.int64], _F64, _F64] | None = None
 
 
 class CrowdMapper:
@@ -237,9 +222,13 @@ class CrowdMapper:
         self._reset()
 
     def _reset(self) -> None:
-        self._cells: dict[tuple[int, int], _Cell] = {}
-        # seconds watched per cell key (the same keys as `_cells`); empty: never told
+        # per cell key (row, col): the bounded sample, the count fed, the dirty flag
+        self._store = _core.CellStore(self.max_samples_per_cell, self.half_life is not None)
+        # the map's layers, updated in place for the cells re-clustered (see `_layers_on`)
+        self._layers: _Layers | None = None
+        # seconds watched per cell key (the same keys as `_store`); empty: never told
         self._coverage: dict[tuple[int, int], float] = {}
+        self._coverage_bounds: tuple[int, int, int, int] | None = None
         self._watched = False
         self.n_observations_ = 0
         self.n_outside_ = 0
@@ -290,8 +279,7 @@ class CrowdMapper:
             when = np.broadcast_to(as_array(time, "time"), (obs.shape[0],)).astype(np.float64)
         if when.size and self.half_life is not None and np.nanmax(when) > self.time_:
             self.time_ = float(np.nanmax(when))
-            for cell in self._cells.values():  # every sample aged: re-thin at clustering
-                cell.dirty = True
+            self._store.mark_all_dirty()  # every sample aged: re-thin at clustering
         if source is not None and source not in self.sources_:
             self.sources_.append(source)
         index = self.n_observations_ + np.arange(obs.shape[0], dtype=np.uint64)
@@ -309,32 +297,12 @@ class CrowdMapper:
 
         speed = obs[:, 2] / self.dt
         velocity = np.column_stack((speed * np.cos(obs[:, 3]), speed * np.sin(obs[:, 3])))
-        # Group by cell through one int64 code per observation (np.unique on rows is slow).
-        r0, c0 = rows.min(), cols.min()
-        code = (rows - r0) * (cols.max() - c0 + 1) + (cols - c0)
-        order = np.argsort(code, kind="stable")
-        starts = np.flatnonzero(np.r_[True, np.diff(code[order]) != 0])
-        bounds = np.r_[starts, order.size]
-        cap = self.max_samples_per_cell
-        for c, first in enumerate(order[starts]):
-            r, q = rows[first], cols[first]
-            members = order[bounds[c] : bounds[c + 1]]
-            cell = self._cells.setdefault((int(r), int(q)), _Cell())
-            cell.count += members.size
-            members = members[~slow[members]]
-            if members.size == 0:
-                continue
-            prio = np.concatenate((cell.priority, priority[members]))
-            vel = np.concatenate((cell.velocity, velocity[members]))
-            times = np.concatenate((cell.time, when[members]))
-            # Bottom-k sampling: the `cap` smallest priorities are a uniform sample without
-            # replacement, and the same whichever chunks the observations came in. With
-            # forgetting, the keys are exponential clocks of rate 2^(t / half_life), whose
-            # bottom k is a sample weighted by recency (Efraimidis and Spirakis 2006).
-            keys = prio if self.half_life is None else self._time_keys(prio, times)
-            pick = np.argsort(keys, kind="stable")[:cap]
-            cell.priority, cell.velocity, cell.time = prio[pick], vel[pick], times[pick]
-            cell.dirty = True
+        # Bottom-k sampling: each cell keeps the `cap` smallest keys, a uniform sample
+        # without replacement, the same whichever chunks the observations came in. With
+        # forgetting, the keys are exponential clocks of rate 2^(t / half_life), whose
+        # bottom k is a sample weighted by recency (Efraimidis and Spirakis 2006).
+        keys = None if self.half_life is None else self._time_keys(priority, when)
+        self._store.ingest(rows, cols, priority, velocity, when, slow, keys)
         return self
 
     def _time_keys(
@@ -346,18 +314,30 @@ class CrowdMapper:
         u = (priority.astype(np.float64) + 0.5) / 2.0**64
         return np.log(-np.log(u)) - time * (np.log(2.0) / self.half_life)
 
-    def _kept(self, cell: _Cell) -> NDArray[np.float64]:
-        """The cell's sample velocities that survive forgetting (all without it).
+    def _kept(
+        self,
+        offsets: NDArray[np.int64],
+        velocity: NDArray[np.float64],
+        priority: NDArray[np.uint64],
+        time: NDArray[np.float64],
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The samples that survive forgetting (all without it), of cells that own
+        ``velocity[offsets[c]:offsets[c + 1]]`` (m/s, (N, 2)) with their priorities and
+        times (s, (N,)): the new offsets (C + 1,) and velocities (M, 2).
 
         A cell whose sample is full has already been drawn with the recency weights
         (`_time_keys`); thinning it again would weigh age twice. Only a cell that has kept
         every observation it saw is thinned.
         """
-        if self.half_life is None or len(cell.velocity) >= self.max_samples_per_cell:
-            return cell.velocity
-        age = self.time_ - cell.time
-        v = (_splitmix64(cell.priority).astype(np.float64) + 0.5) / 2.0**64
-        return cell.velocity[v < np.exp2(-age / self.half_life)]
+        if self.half_life is None:
+            return offsets, velocity
+        sizes = np.diff(offsets)
+        full = np.repeat(sizes >= self.max_samples_per_cell, sizes)
+        age = self.time_ - time
+        v = (_splitmix64(priority).astype(np.float64) + 0.5) / 2.0**64
+        keep = full | (v < np.exp2(-age / self.half_life))
+        kept = np.concatenate(([0], np.cumsum(keep, dtype=np.int64)))
+        return kept[offsets], velocity[keep]
 
     # --------------------------------------------------------------- coverage
 
@@ -475,6 +455,9 @@ class CrowdMapper:
             rows, cols = rows[ok], cols[ok]
         for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
             self._coverage[(r, c)] = self._coverage.get((r, c), 0.0) + seconds
+        if rows.size:
+            box = (int(rows.min()), int(cols.min()), int(rows.max()), int(cols.max()))
+            self._coverage_bounds = _union(self._coverage_bounds, box)
         self._watched = True  # even if only outside the grid: coverage is known, 0 there
 
     def _cell_index(
@@ -505,41 +488,37 @@ class CrowdMapper:
         InputError
             If no observation has landed in any cell yet.
         """
-        if not self._cells:
+        if len(self._store) == 0:
             raise InputError(
                 f"no observations to map (fed {self.n_observations_}, "
                 f"{self.n_outside_} outside the extent)"
             )
-        self._cluster_dirty()
         grid = self.grid or self._bounding_grid()
         self._check_size(grid.shape)
+        layers = self._layers_on(grid)
+        self._cluster_dirty(layers)
+        keys, counts = self._store.take_counts()
+        layers.cell_count[keys[:, 0] - layers.row0, keys[:, 1] - layers.col0] = counts
         rows, cols = grid.shape
-        k = self.max_clusters
-        angle = np.full((rows, cols, k), np.nan)
-        speed = np.full((rows, cols, k), np.nan)
-        weight = np.full((rows, cols, k), np.nan)
-        count = np.zeros((rows, cols, k), dtype=np.int64)
-        kappa = np.full((rows, cols, k), np.nan)
-        speed_std = np.full((rows, cols, k), np.nan)
-        cell_count = np.zeros((rows, cols), dtype=np.int64)
-        r0, c0 = self._grid_offset(grid)
-        for (r, c), cell in self._cells.items():
-            rr, cc = r - r0, c - c0
-            cell_count[rr, cc] = cell.count
-            if cell.modes is not None:
-                a, s, w, n, kap, sd = cell.modes
-                m = a.size
-                angle[rr, cc, :m], speed[rr, cc, :m], weight[rr, cc, :m] = a, s, w
-                count[rr, cc, :m], kappa[rr, cc, :m], speed_std[rr, cc, :m] = n, kap, sd
         coverage = None
         if self._watched:
             coverage = np.zeros((rows, cols))
             for (r, c), seconds in self._coverage.items():
-                rr, cc = r - r0, c - c0
+                rr, cc = r - layers.row0, c - layers.col0
                 if 0 <= rr < rows and 0 <= cc < cols:
                     coverage[rr, cc] = seconds
+        # copies: the map returned must not change when the mapper is fed more
         return FlowMap(
-            grid, angle, speed, weight, count, cell_count, self._meta(), kappa, speed_std, coverage
+            grid,
+            layers.angle.copy(),
+            layers.speed.copy(),
+            layers.weight.copy(),
+            layers.count.copy(),
+            layers.cell_count.copy(),
+            self._meta(),
+            layers.kappa,
+            layers.speed_std,
+            coverage,
         )
 
     def _check_size(self, shape: tuple[int, int]) -> None:
@@ -555,11 +534,26 @@ class CrowdMapper:
 
     def _bounding_grid(self) -> Grid:
         # watched cells count too: a cell watched long with nobody in it is information
-        keys = np.array(list(self._cells) + list(self._coverage), dtype=np.int64)
-        (r0, c0), (r1, c1) = keys.min(axis=0), keys.max(axis=0)
+        r0, c0, r1, c1 = _union(self._store.bounds, self._coverage_bounds)
         res = self.resolution
         x0, y0 = self.origin
         return Grid((x0 + c0 * res, y0 + r0 * res), res, (int(r1 - r0 + 1), int(c1 - c0 + 1)))
+
+    def _layers_on(self, grid: Grid) -> _Layers:
+        """The map's layers on `grid`: those kept from the last call, moved onto a larger
+        grid if the map grew (a sparse mapper's grid only grows)."""
+        r0, c0 = self._grid_offset(grid)
+        old = self._layers
+        if old is not None and (old.row0, old.col0, old.angle.shape[:2]) == (r0, c0, grid.shape):
+            return old
+        new = _Layers.empty(grid.shape, self.max_clusters, r0, c0)
+        if old is not None:
+            rr, cc = old.row0 - r0, old.col0 - c0
+            h, w = old.angle.shape[:2]
+            for name in _Layers.NAMES:
+                getattr(new, name)[rr : rr + h, cc : cc + w] = getattr(old, name)
+        self._layers = new
+        return new
 
     def _grid_offset(self, grid: Grid) -> tuple[int, int]:
         """Index of `grid`'s cell (0, 0) among the mapper's cell keys."""
@@ -570,25 +564,26 @@ class CrowdMapper:
             round((grid.origin[0] - self.origin[0]) / self.resolution),
         )
 
-    def _cluster_dirty(self) -> None:
-        dirty = [key for key, cell in self._cells.items() if cell.dirty]
-        for key in dirty:
-            cell = self._cells[key]
-            cell.dirty = False
-            cell.modes = None
-        kept = {key: self._kept(self._cells[key]) for key in dirty}
-        busy = [key for key in dirty if kept[key].shape[0] >= self.min_observations]
-        if not busy:
+    def _cluster_dirty(self, layers: _Layers) -> None:
+        """Cluster the cells fed (or aged) since the last call and write their modes into
+        `layers` (cells left with fewer than `min_observations` samples get none)."""
+        keys, offsets, velocity, priority, time = self._store.take_dirty()
+        if keys.shape[0] == 0:
             return
-        samples = [kept[key] for key in busy]
-        offsets = np.zeros(len(busy) + 1, dtype=np.int64)
-        offsets[1:] = np.cumsum([s.shape[0] for s in samples])
-        keys = np.array(busy, dtype=np.int64)
-        seeds = _cell_seeds(self.seed, keys)
+        layers.clear(keys[:, 0] - layers.row0, keys[:, 1] - layers.col0)
+        offsets, velocity = self._kept(offsets, velocity, priority, time)
+        sizes = np.diff(offsets)
+        busy = sizes >= self.min_observations
+        if not np.any(busy):
+            return
+        keys, sizes = keys[busy], sizes[busy]
+        take = np.repeat(busy, np.diff(offsets))
+        velocity = np.ascontiguousarray(velocity[take])
+        offsets = np.concatenate(([0], np.cumsum(sizes)))
         _, centers, counts, mean_speed, chosen = _core.kmeans_cells(
-            np.concatenate(samples),
+            velocity,
             offsets,
-            seeds,
+            _cell_seeds(self.seed, keys),
             self.max_clusters,
             n_init=self.n_init,
             max_iter=self.max_iter,
@@ -596,20 +591,21 @@ class CrowdMapper:
             wss_threshold=self.wss_threshold,
             min_wss_drop=self.min_wss_drop,
         )
-        for i, key in enumerate(busy):
-            k = chosen[i]
-            velocity = samples[i]
-            angle, speed, weight, count, labels = _modes(
-                centers[i, k - 1, :k], counts[i, k - 1, :k], mean_speed[i, k - 1, :k], velocity
-            )
-            if self.mode_direction == "median":
-                angle = _median_directions(velocity, labels, angle)
-            if self.directions == "8":
-                angle, speed, weight, count, labels = _snap_to_eight(
-                    angle, speed, weight, count, labels
-                )
-            kappa, speed_std = _spreads(velocity, labels, angle)
-            self._cells[key].modes = (angle, speed, weight, count, kappa, speed_std)
+        cells = np.arange(keys.shape[0])
+        modes = _modes(
+            centers[cells, chosen - 1],
+            counts[cells, chosen - 1],
+            mean_speed[cells, chosen - 1],
+            chosen,
+            velocity,
+            sizes,
+        )
+        if self.mode_direction == "median":
+            modes.angle = _median_directions(velocity, modes.labels, modes.angle)
+        if self.directions == "8":
+            modes = _snap_to_eight(modes)
+        kappa, speed_std = _spreads(velocity, modes.labels, modes.angle)
+        layers.write(keys[:, 0] - layers.row0, keys[:, 1] - layers.col0, modes, kappa, speed_std)
 
     def _meta(self) -> dict[str, Any]:
         return {
@@ -698,47 +694,153 @@ def select_k(
     return _core.select_k(w, counts, selection, float(wss_threshold), float(min_wss_drop))
 
 
+@dataclass
+class _Modes:
+    """Modes of C cells, concatenated cell by cell (heaviest first within a cell), and
+    the label of each sample: the index, into these arrays, of its mode."""
+
+    angle: _F64  # (M,), rad
+    speed: _F64  # (M,), m/s
+    weight: _F64  # (M,)
+    count: NDArray[np.int64]  # (M,)
+    n: NDArray[np.int64]  # (C,), modes per cell
+    labels: NDArray[np.intp]  # (N,)
+
+    def cell_and_slot(self) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
+        """Each mode's cell (0..C) and its slot within the cell's modes, shapes (M,)."""
+        cell = np.repeat(np.arange(self.n.size), self.n)
+        first = np.cumsum(self.n) - self.n
+        return cell, np.arange(cell.size) - first[cell]
+
+
+@dataclass
+class _Layers:
+    """The map's arrays on a grid whose cell (0, 0) has the mapper's key (row0, col0)."""
+
+    NAMES: ClassVar[tuple[str, ...]] = (
+        "angle",
+        "speed",
+        "weight",
+        "count",
+        "kappa",
+        "speed_std",
+        "cell_count",
+    )
+    angle: _F64  # (rows, cols, K), rad, NaN where a mode is absent; likewise the next
+    speed: _F64  # m/s
+    weight: _F64
+    count: NDArray[np.int64]  # 0 where absent
+    kappa: _F64
+    speed_std: _F64  # m/s
+    cell_count: NDArray[np.int64]  # (rows, cols)
+    row0: int
+    col0: int
+
+    @classmethod
+    def empty(cls, shape: tuple[int, int], k: int, row0: int, col0: int) -> _Layers:
+        """Layers without modes or counts, shape (rows, cols, k)."""
+        size = (*shape, k)
+        nan = [np.full(size, np.nan) for _ in range(3)]
+        return cls(
+            *nan,
+            np.zeros(size, dtype=np.int64),
+            np.full(size, np.nan),
+            np.full(size, np.nan),
+            np.zeros(shape, dtype=np.int64),
+            row0,
+            col0,
+        )
+
+    def clear(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        """Remove the modes of the cells at grid indices (rows, cols), shapes (C,)."""
+        for layer in (self.angle, self.speed, self.weight, self.kappa, self.speed_std):
+            layer[rows, cols] = np.nan
+        self.count[rows, cols] = 0
+
+    def write(
+        self,
+        rows: NDArray[np.int64],
+        cols: NDArray[np.int64],
+        modes: _Modes,
+        kappa: _F64,
+        speed_std: _F64,
+    ) -> None:
+        """Write the modes of the cells at grid indices (rows, cols) (shapes (C,), cleared
+        before), with their spreads (shapes (M,))."""
+        cell, slot = modes.cell_and_slot()
+        at = rows[cell], cols[cell], slot
+        self.angle[at], self.speed[at], self.weight[at] = modes.angle, modes.speed, modes.weight
+        self.count[at], self.kappa[at], self.speed_std[at] = modes.count, kappa, speed_std
+
+
 def _modes(
     centers: NDArray[np.float64],
     counts: NDArray[np.int64],
     mean_speed: NDArray[np.float64],
+    chosen: NDArray[np.int64],
     velocity: NDArray[np.float64],
+    sizes: NDArray[np.int64],
 ) -> _Modes:
-    """Mode arrays (angle, speed, weight, count) from one clustering, heaviest first, and
-    the label (index into them) of each of the cell's sample velocities (N, 2): its
-    nearest centre."""
-    keep = counts > 0
-    centers, counts, mean_speed = centers[keep], counts[keep], mean_speed[keep]
-    angle = wrap_angle(np.arctan2(centers[:, 1], centers[:, 0]))
-    weight = counts / counts.sum()
-    order = np.argsort(-counts, kind="stable")
-    centers = centers[order]
-    d2 = np.sum((velocity[:, None, :] - centers[None, :, :]) ** 2, axis=2)
-    labels = np.argmin(d2, axis=1)
-    return angle[order], mean_speed[order], weight[order], counts[order], labels
+    """Modes of C cells from their chosen clusterings, heaviest first, and the label of
+    each sample velocity: its nearest centre.
+
+    Parameters
+    ----------
+    centers, counts, mean_speed
+        Shapes (C, K, 2), (C, K), (C, K): the clustering with ``chosen[c]`` clusters of
+        each cell (slots beyond it are ignored), m/s.
+    chosen
+        Shape (C,), clusters per cell, >= 1.
+    velocity
+        Shape (N, 2), m/s: the cells' samples, cell by cell; cell c has ``sizes[c]``.
+    """
+    k = counts.shape[1]
+    valid = (np.arange(k) < chosen[:, None]) & (counts > 0)
+    # heaviest first, ties in the core's order (a stable sort); absent slots last
+    order = np.argsort(np.where(valid, -counts, 1), axis=1, kind="stable")
+    valid = np.take_along_axis(valid, order, axis=1)
+    counts = np.take_along_axis(counts, order, axis=1)
+    cx = np.take_along_axis(centers[..., 0], order, axis=1)
+    cy = np.take_along_axis(centers[..., 1], order, axis=1)
+    n = np.count_nonzero(valid, axis=1)
+    total = np.where(valid, counts, 0).sum(axis=1)
+    count = counts[valid]
+    cell = np.repeat(np.arange(n.size), sizes)
+    d2 = (velocity[:, 0, None] - cx[cell]) ** 2 + (velocity[:, 1, None] - cy[cell]) ** 2
+    d2[~valid[cell]] = np.inf
+    first = np.cumsum(n) - n
+    return _Modes(
+        angle=wrap_angle(np.arctan2(cy[valid], cx[valid])),
+        speed=np.take_along_axis(mean_speed, order, axis=1)[valid],
+        weight=count / np.repeat(total, n),
+        count=count,
+        n=n.astype(np.int64),
+        labels=first[cell] + np.argmin(d2, axis=1),
+    )
 
 
 def _median_directions(
-    velocity: NDArray[np.float64], labels: NDArray[np.int64], angle: NDArray[np.float64]
+    velocity: NDArray[np.float64], labels: NDArray[np.intp], angle: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """Per mode, the circular median of its members' directions: the member direction
     with the smallest summed absolute angle to the others (`angle` where a mode has no
-    members)."""
+    members). Shapes (N, 2) m/s, (N,), (M,) rad."""
     direction = np.arctan2(velocity[:, 1], velocity[:, 0])
     out = angle.copy()
-    for j in range(angle.size):
-        a = direction[labels == j]
-        if a.size:
-            cost = np.abs(wrap_angle(a[:, None] - a[None, :])).sum(axis=1)
-            out[j] = a[int(np.argmin(cost))]
+    order = np.argsort(labels, kind="stable")  # members of a mode in sample order
+    bounds = np.searchsorted(labels[order], np.arange(angle.size + 1))
+    for j in np.flatnonzero(np.diff(bounds)):
+        a = direction[order[bounds[j] : bounds[j + 1]]]
+        cost = np.abs(wrap_angle(a[:, None] - a[None, :])).sum(axis=1)
+        out[j] = a[int(np.argmin(cost))]
     return out
 
 
 def _spreads(
-    velocity: NDArray[np.float64], labels: NDArray[np.int64], angle: NDArray[np.float64]
+    velocity: NDArray[np.float64], labels: NDArray[np.intp], angle: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per mode: von Mises concentration of its members' directions about `angle` and the
-    std of their speeds, m/s (see the module docstring)."""
+    std of their speeds, m/s (see the module docstring). Shapes (N, 2) m/s, (N,), (M,)."""
     k = angle.size
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
     direction = np.arctan2(velocity[:, 1], velocity[:, 0])
@@ -752,31 +854,40 @@ def _spreads(
     return kappa, np.maximum(std, SPEED_STD_MIN)
 
 
-def _snap_to_eight(
-    angle: NDArray[np.float64],
-    speed: NDArray[np.float64],
-    weight: NDArray[np.float64],
-    count: NDArray[np.int64],
-    labels: NDArray[np.intp],
-) -> _Modes:
-    """Snap mode directions to multiples of pi/4 and merge modes that coincide (and
-    relabel the sample velocities accordingly)."""
-    sector = np.mod(np.round(angle / (np.pi / 4)).astype(np.int64), 8)
-    out_sector, inverse = np.unique(sector, return_inverse=True)
-    merged_count = np.bincount(inverse, weights=count).astype(np.int64)
-    merged_speed = np.bincount(inverse, weights=speed * count) / merged_count
-    merged_weight = np.bincount(inverse, weights=weight).astype(np.float64, copy=False)
-    order = np.argsort(-merged_count, kind="stable")
+def _snap_to_eight(modes: _Modes) -> _Modes:
+    """Snap mode directions to multiples of pi/4, merge a cell's modes that coincide
+    (heaviest first, ties by direction) and relabel the samples accordingly."""
+    cell, _ = modes.cell_and_slot()
+    sector = np.mod(np.round(modes.angle / (np.pi / 4)).astype(np.int64), 8)
+    group, inverse = np.unique(cell * 8 + sector, return_inverse=True)
+    merged_count = np.bincount(inverse, weights=modes.count).astype(np.int64)
+    merged_speed = np.bincount(inverse, weights=modes.speed * modes.count) / merged_count
+    merged_weight = np.bincount(inverse, weights=modes.weight).astype(np.float64, copy=False)
+    group_cell, out_sector = group // 8, group % 8
+    order = np.lexsort((-merged_count, group_cell))  # stable: ties keep sector order
     merged_angle = wrap_angle(out_sector * (np.pi / 4))
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
-    return (
-        merged_angle[order],
-        merged_speed[order],
-        merged_weight[order],
-        merged_count[order],
-        rank[inverse[labels]],
+    return _Modes(
+        angle=merged_angle[order],
+        speed=merged_speed[order],
+        weight=merged_weight[order],
+        count=merged_count[order],
+        n=np.bincount(group_cell, minlength=modes.n.size).astype(np.int64),
+        labels=rank[inverse[modes.labels]],
     )
+
+
+def _union(
+    a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int] | None
+) -> tuple[int, int, int, int]:
+    """The smallest (row_min, col_min, row_max, col_max) box holding boxes `a` and `b`
+    (at least one given)."""
+    if a is None or b is None:
+        box = a or b
+        assert box is not None
+        return box
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
 
 
 def _splitmix64(x: NDArray[np.uint64] | np.uint64) -> NDArray[np.uint64]:
