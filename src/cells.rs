@@ -4,13 +4,15 @@
 //!
 //! Bottom-k sampling keeps the `cap` movements with the smallest keys. The keys are the
 //! movements' random priorities (a uniform sample without replacement) or, with
-//! forgetting, float keys the caller computes (a sample weighted by recency). Either way
-//! the sample is the same whichever chunks the movements came in. Ties are broken as a
-//! stable sort over [the cell's sample, then the new movements in the order given] does,
-//! so the sample is always sorted by (key, arrival).
+//! forgetting, float keys the caller computes (a sample weighted by recency). Ties are
+//! broken by arrival, as a stable sort over [the cell's sample, then the new movements in
+//! the order given] does, so the sample is the same whichever chunks the movements came
+//! in. A cell's sample is kept unsorted (a new movement is appended, or replaces the
+//! sample's last in (key, arrival) order) and sorted by (key, arrival) when taken.
 
 use std::cmp::Ordering;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 /// One sampled movement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -23,6 +25,8 @@ pub struct Sample {
     pub velocity: [f64; 2],
     /// Time, s (NaN: unknown).
     pub time: f64,
+    /// Arrival rank in the store, breaking ties of keys.
+    pub arrival: u64,
 }
 
 /// What a sample is ordered by.
@@ -35,12 +39,17 @@ pub enum KeyKind {
 }
 
 impl KeyKind {
-    /// Whether `a` comes strictly before `b`.
-    fn before(self, a: &Sample, b: &Sample) -> bool {
+    /// Whether `a`'s key is strictly below `b`'s.
+    fn key_before(self, a: &Sample, b: &Sample) -> bool {
         match self {
             KeyKind::Priority => a.priority < b.priority,
             KeyKind::Float => a.key < b.key || (b.key.is_nan() && !a.key.is_nan()),
         }
+    }
+
+    /// Whether `a` comes before `b` by (key, arrival): a total order.
+    fn before(self, a: &Sample, b: &Sample) -> bool {
+        self.key_before(a, b) || (!self.key_before(b, a) && a.arrival < b.arrival)
     }
 
     fn cmp(self, a: &Sample, b: &Sample) -> Ordering {
@@ -54,16 +63,111 @@ impl KeyKind {
     }
 }
 
+/// FxHash's multiply-rotate hash: cell keys are not adversarial, and SipHash's cost
+/// would dominate a lookup.
+#[derive(Default)]
+struct FxHasher(u64);
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+
+    fn write_i64(&mut self, x: i64) {
+        self.write_u64(x as u64);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type FxMap<K, V> = HashMap<K, V, BuildHasherDefault<FxHasher>>;
+
 #[derive(Debug, Default)]
 struct Cell {
     sample: Vec<Sample>,
     count: u64,
-    /// Changed since its last clustering.
+    /// Fed (or aged) since it was last taken.
     dirty: bool,
     /// `count` changed since counts were last taken.
     recounted: bool,
-    /// Indices (into the chunk being ingested) of the cell's new non-slow movements.
-    pending: Vec<u32>,
+    /// Index of the sample's last by (key, arrival), once the sample is full.
+    last: usize,
+}
+
+/// Largest dense index, entries (4 bytes each), and its largest size per cell stored.
+const DENSE_MAX: i64 = 1 << 24;
+const DENSE_PER_CELL: i64 = 64;
+
+/// The slots of the cells in a rectangle of (row, col) keys, `u32::MAX` where no cell
+/// is: a lookup there stays in cache where a hash map's would not.
+#[derive(Debug, Default)]
+struct DenseIndex {
+    row0: i64,
+    col0: i64,
+    rows: i64,
+    cols: i64,
+    slot: Vec<u32>,
+}
+
+impl DenseIndex {
+    /// Position of `key` in `slot`, None outside the rectangle.
+    fn at(&self, (r, c): (i64, i64)) -> Option<usize> {
+        let (dr, dc) = (r.wrapping_sub(self.row0), c.wrapping_sub(self.col0));
+        ((0..self.rows).contains(&dr) && (0..self.cols).contains(&dc))
+            .then(|| (dr * self.cols + dc) as usize)
+    }
+
+    /// An index over `keys`' bounding box, widened by half its size each way so that a
+    /// growing map rebuilds it rarely; None if that is too large.
+    fn covering(keys: &[(i64, i64)], bounds: (i64, i64, i64, i64)) -> Option<Self> {
+        let (r0, c0, r1, c1) = bounds;
+        let (h, w) = (r1 - r0 + 1, c1 - c0 + 1);
+        let (row0, col0) = (r0 - h / 2, c0 - w / 2);
+        let (rows, cols) = (2 * h, 2 * w);
+        let limit = DENSE_MAX.min(DENSE_PER_CELL * (keys.len() as i64 + 1024));
+        if rows.checked_mul(cols).is_none_or(|area| area > limit) {
+            return None;
+        }
+        let mut index = DenseIndex {
+            row0,
+            col0,
+            rows,
+            cols,
+            slot: vec![u32::MAX; (rows * cols) as usize],
+        };
+        for (s, &key) in keys.iter().enumerate() {
+            if let Some(at) = index.at(key) {
+                index.slot[at] = s as u32;
+            }
+        }
+        Some(index)
+    }
+}
+
+/// How many movements ahead `CellStore::ingest` prefetches a cell's sample end.
+const PREFETCH_AHEAD: usize = 8;
+
+/// Hint the CPU to fetch the cache line where `sample`'s next element goes.
+#[inline(always)]
+fn prefetch(sample: &Vec<Sample>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let end = sample.as_ptr().wrapping_add(sample.len().min(sample.capacity()));
+        // SAFETY: a prefetch is only a hint; it never faults or reads into the program,
+        // whatever the address.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(end.cast()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = sample;
 }
 
 /// One chunk of movements, all slices of equal length N.
@@ -87,7 +191,7 @@ pub struct Chunk<'a> {
 pub struct DirtySamples {
     /// (row, col) per cell.
     pub cells: Vec<(i64, i64)>,
-    /// Cell c owns samples `offsets[c]..offsets[c + 1]`.
+    /// Cell c owns samples `offsets[c]..offsets[c + 1]`, sorted by (key, arrival).
     pub offsets: Vec<usize>,
     pub samples: Vec<Sample>,
 }
@@ -97,13 +201,18 @@ pub struct DirtySamples {
 pub struct CellStore {
     cap: usize,
     kind: KeyKind,
-    index: HashMap<(i64, i64), usize>,
+    /// Every cell's slot (index into `cells`); `dense` caches those in a rectangle.
+    index: FxMap<(i64, i64), usize>,
+    dense: DenseIndex,
     keys: Vec<(i64, i64)>,
     cells: Vec<Cell>,
+    /// Cells with `dirty` set, and with `recounted` set.
+    dirty: Vec<usize>,
+    recounted: Vec<usize>,
+    /// Movements ingested so far (the next arrival rank).
+    arrivals: u64,
     /// (row_min, col_min, row_max, col_max) of the cells, None while empty.
     bounds: Option<(i64, i64, i64, i64)>,
-    /// Scratch buffer of merges, kept to avoid reallocating.
-    merged: Vec<Sample>,
 }
 
 impl CellStore {
@@ -112,11 +221,14 @@ impl CellStore {
         CellStore {
             cap: cap.max(1),
             kind,
-            index: HashMap::new(),
+            index: FxMap::default(),
+            dense: DenseIndex::default(),
             keys: Vec::new(),
             cells: Vec::new(),
+            dirty: Vec::new(),
+            recounted: Vec::new(),
+            arrivals: 0,
             bounds: None,
-            merged: Vec::new(),
         }
     }
 
@@ -140,126 +252,173 @@ impl CellStore {
     }
 
     fn slot(&mut self, key: (i64, i64)) -> usize {
-        if let Some(&s) = self.index.get(&key) {
-            return s;
+        let at = self.dense.at(key);
+        match at {
+            Some(at) if self.dense.slot[at] != u32::MAX => return self.dense.slot[at] as usize,
+            Some(_) => {}
+            None => {
+                if let Some(&s) = self.index.get(&key) {
+                    return s;
+                }
+            }
         }
         let s = self.cells.len();
+        assert!(s < u32::MAX as usize, "more than 2^32 - 1 cells");
         self.index.insert(key, s);
         self.keys.push(key);
         self.cells.push(Cell {
             dirty: true,
             ..Cell::default()
         });
+        self.dirty.push(s);
         let (r, c) = key;
         self.bounds = Some(match self.bounds {
             None => (r, c, r, c),
             Some((r0, c0, r1, c1)) => (r0.min(r), c0.min(c), r1.max(r), c1.max(c)),
         });
+        match at {
+            Some(at) => self.dense.slot[at] = s as u32,
+            None => {
+                if let Some(dense) =
+                    DenseIndex::covering(&self.keys, self.bounds.unwrap_or_default())
+                {
+                    self.dense = dense;
+                }
+            }
+        }
         s
     }
 
     /// Add a chunk: every movement counts in its cell, the non-slow ones compete for the
-    /// cell's sample, and a cell whose sample gained one is marked dirty. New cells are
-    /// dirty too.
+    /// cell's sample and mark it dirty. New cells are dirty too.
     pub fn ingest(&mut self, chunk: &Chunk<'_>) {
         let n = chunk.rows.len();
-        let mut touched = Vec::new();
-        for i in 0..n {
-            let s = self.slot((chunk.rows[i], chunk.cols[i]));
+        let slots: Vec<u32> = (0..n)
+            .map(|i| self.slot((chunk.rows[i], chunk.cols[i])) as u32)
+            .collect();
+        // Visit the movements cell by cell (a stable counting sort by slot): the cells'
+        // memory is then walked in order instead of at random.
+        let mut start = vec![0u32; self.cells.len() + 1];
+        for &s in &slots {
+            start[s as usize + 1] += 1;
+        }
+        for s in 1..start.len() {
+            start[s] += start[s - 1];
+        }
+        let mut order = vec![0u32; n];
+        for (i, &s) in slots.iter().enumerate() {
+            order[start[s as usize] as usize] = i as u32;
+            start[s as usize] += 1;
+        }
+        for (j, &i) in order.iter().enumerate() {
+            // the sample ends of the cells a few movements ahead are cache misses: start them
+            if let Some(&ahead) = order.get(j + PREFETCH_AHEAD) {
+                prefetch(&self.cells[slots[ahead as usize] as usize].sample);
+            }
+            let i = i as usize;
+            let s = slots[i] as usize;
             let cell = &mut self.cells[s];
             cell.count += 1;
-            cell.recounted = true;
-            if !chunk.slow[i] {
-                if cell.pending.is_empty() {
-                    touched.push(s);
-                }
-                cell.pending.push(i as u32);
+            if !cell.recounted {
+                cell.recounted = true;
+                self.recounted.push(s);
             }
-        }
-        let mut new = Vec::new();
-        for s in touched {
-            let pending = std::mem::take(&mut self.cells[s].pending);
-            new.clear();
-            new.extend(pending.iter().map(|&i| {
-                let i = i as usize;
-                Sample {
-                    priority: chunk.priority[i],
-                    key: chunk.key.map_or(0.0, |k| k[i]),
-                    velocity: chunk.velocity[i],
-                    time: chunk.time[i],
-                }
-            }));
-            self.merge(s, &mut new);
-            let cell = &mut self.cells[s];
-            cell.pending = pending;
-            cell.pending.clear();
-            cell.dirty = true;
-        }
-    }
-
-    /// Merge `new` (in arrival order) into cell `s`'s sample, keeping the `cap` first by
-    /// (key, arrival).
-    fn merge(&mut self, s: usize, new: &mut [Sample]) {
-        let kind = self.kind;
-        new.sort_by(|a, b| kind.cmp(a, b)); // stable: ties stay in arrival order
-        let cap = self.cap;
-        let old = &mut self.cells[s].sample;
-        let fits = old.len() + new.len() <= cap;
-        if fits && old.last().is_none_or(|last| !kind.before(&new[0], last)) {
-            old.extend_from_slice(new);
-            return;
-        }
-        let merged = &mut self.merged;
-        merged.clear();
-        let (mut i, mut j) = (0, 0);
-        while merged.len() < cap && (i < old.len() || j < new.len()) {
-            // an old sample goes first on a tie: it arrived earlier
-            if j < new.len() && (i == old.len() || kind.before(&new[j], &old[i])) {
-                merged.push(new[j]);
-                j += 1;
-            } else {
-                merged.push(old[i]);
-                i += 1;
+            if chunk.slow[i] {
+                continue;
             }
+            if !cell.dirty {
+                cell.dirty = true;
+                self.dirty.push(s);
+            }
+            let new = Sample {
+                priority: chunk.priority[i],
+                key: chunk.key.map_or(0.0, |k| k[i]),
+                velocity: chunk.velocity[i],
+                time: chunk.time[i],
+                arrival: self.arrivals + i as u64,
+            };
+            offer(cell, new, self.cap, self.kind);
         }
-        std::mem::swap(old, merged);
+        self.arrivals += n as u64;
     }
 
     /// Mark every cell dirty (forgetting's clock advanced: every sample aged).
     pub fn mark_all_dirty(&mut self) {
-        for cell in &mut self.cells {
-            cell.dirty = true;
+        for (s, cell) in self.cells.iter_mut().enumerate() {
+            if !cell.dirty {
+                cell.dirty = true;
+                self.dirty.push(s);
+            }
         }
     }
 
     /// The dirty cells' samples; their dirty flags are cleared.
     pub fn take_dirty(&mut self) -> DirtySamples {
+        let mut dirty = std::mem::take(&mut self.dirty);
+        dirty.sort_unstable();
+        let kind = self.kind;
         let mut out = DirtySamples {
-            offsets: vec![0],
-            ..DirtySamples::default()
+            cells: Vec::with_capacity(dirty.len()),
+            offsets: Vec::with_capacity(dirty.len() + 1),
+            samples: Vec::new(),
         };
-        for (cell, &key) in self.cells.iter_mut().zip(&self.keys) {
-            if cell.dirty {
-                cell.dirty = false;
-                out.cells.push(key);
-                out.samples.extend_from_slice(&cell.sample);
-                out.offsets.push(out.samples.len());
-            }
+        out.offsets.push(0);
+        for &s in &dirty {
+            let cell = &mut self.cells[s];
+            cell.dirty = false;
+            cell.sample.sort_unstable_by(|a, b| kind.cmp(a, b)); // a total order: no ties
+            cell.last = cell.sample.len().saturating_sub(1);
+            out.cells.push(self.keys[s]);
+            out.samples.extend_from_slice(&cell.sample);
+            out.offsets.push(out.samples.len());
         }
+        dirty.clear();
+        self.dirty = dirty; // keep the allocation
         out
     }
 
-    /// (row, col) and count of every cell whose count changed since the last call.
+    /// (row, col) and count of every cell whose count changed since the last call, in
+    /// the order the cells were first fed.
     pub fn take_counts(&mut self) -> Vec<((i64, i64), u64)> {
-        let mut out = Vec::new();
-        for (cell, &key) in self.cells.iter_mut().zip(&self.keys) {
-            if cell.recounted {
-                cell.recounted = false;
-                out.push((key, cell.count));
-            }
-        }
+        let mut changed = std::mem::take(&mut self.recounted);
+        changed.sort_unstable();
+        let out = changed
+            .iter()
+            .map(|&s| {
+                self.cells[s].recounted = false;
+                (self.keys[s], self.cells[s].count)
+            })
+            .collect();
+        changed.clear();
+        self.recounted = changed;
         out
     }
+}
+
+/// Offer `new` to `cell`'s bottom-`cap` sample: kept if the sample is not full or if it
+/// comes before the sample's last, which it then replaces.
+fn offer(cell: &mut Cell, new: Sample, cap: usize, kind: KeyKind) {
+    let sample = &mut cell.sample;
+    if sample.len() < cap {
+        sample.push(new);
+        if sample.len() == cap {
+            cell.last = last_of(sample, kind);
+        }
+    } else if kind.before(&new, &sample[cell.last]) {
+        sample[cell.last] = new;
+        cell.last = last_of(sample, kind);
+    }
+}
+
+/// Index of the last sample by (key, arrival).
+fn last_of(sample: &[Sample], kind: KeyKind) -> usize {
+    let mut last = 0;
+    for (i, s) in sample.iter().enumerate().skip(1) {
+        if kind.before(&sample[last], s) {
+            last = i;
+        }
+    }
+    last
 }
 
 #[cfg(test)]
@@ -305,6 +464,7 @@ mod tests {
                     key: key[i],
                     velocity: velocity[i],
                     time: 0.0,
+                    arrival: i as u64,
                 })
                 .collect();
             let mut order: Vec<usize> = (0..n).collect();

@@ -264,6 +264,34 @@ class FlowMap:
         object.__setattr__(self, "coverage", coverage)
         json.dumps(self.meta)  # fail now, not at save time
 
+    @classmethod
+    def _trusted(
+        cls,
+        grid: Grid,
+        mode_angle: NDArray[np.float64],
+        mode_speed: NDArray[np.float64],
+        mode_weight: NDArray[np.float64],
+        mode_count: NDArray[np.int64],
+        cell_count: NDArray[np.int64],
+        meta: dict[str, Any],
+        mode_kappa: NDArray[np.float64],
+        mode_speed_std: NDArray[np.float64],
+        coverage: NDArray[np.float64],
+    ) -> FlowMap:
+        """A map from arrays its producer guarantees to be what the constructor would make
+        of them (the dtypes and shapes above, mode angles in (-pi, pi], NaN in every float
+        layer exactly where a mode is absent, valid spreads and coverage, JSON-safe meta),
+        without the constructor's checks: on a large map they cost more than a small
+        update of it (`crowdmap.mapper.CrowdMapper.flow_map`)."""
+        out = object.__new__(cls)
+        values = (grid, mode_angle, mode_speed, mode_weight, mode_count, cell_count, meta)
+        values += (mode_kappa, mode_speed_std, coverage)
+        names = ("grid", "mode_angle", "mode_speed", "mode_weight", "mode_count", "cell_count")
+        names += ("meta", "mode_kappa", "mode_speed_std", "coverage")
+        for name, value in zip(names, values, strict=True):
+            object.__setattr__(out, name, value)
+        return out
+
     @property
     def max_modes(self) -> int:
         """K, the number of mode slots per cell."""

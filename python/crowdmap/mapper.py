@@ -500,15 +500,16 @@ class CrowdMapper:
         keys, counts = self._store.take_counts()
         layers.cell_count[keys[:, 0] - layers.row0, keys[:, 1] - layers.col0] = counts
         rows, cols = grid.shape
-        coverage = None
+        coverage = np.full((rows, cols), np.nan)  # unknown unless told
         if self._watched:
-            coverage = np.zeros((rows, cols))
+            coverage[:] = 0.0
             for (r, c), seconds in self._coverage.items():
                 rr, cc = r - layers.row0, c - layers.col0
                 if 0 <= rr < rows and 0 <= cc < cols:
                     coverage[rr, cc] = seconds
-        # copies: the map returned must not change when the mapper is fed more
-        return FlowMap(
+        # Copies: the map returned must not change when the mapper is fed more. The
+        # layers hold what FlowMap's checks ensure, so they are skipped (see `_Layers`).
+        return FlowMap._trusted(
             grid,
             layers.angle.copy(),
             layers.speed.copy(),
@@ -516,8 +517,8 @@ class CrowdMapper:
             layers.count.copy(),
             layers.cell_count.copy(),
             self._meta(),
-            layers.kappa,
-            layers.speed_std,
+            layers.kappa.copy(),
+            layers.speed_std.copy(),
             coverage,
         )
 
@@ -715,7 +716,12 @@ class _Modes:
 
 @dataclass
 class _Layers:
-    """The map's arrays on a grid whose cell (0, 0) has the mapper's key (row0, col0)."""
+    """The map's arrays on a grid whose cell (0, 0) has the mapper's key (row0, col0).
+
+    They hold what `FlowMap`'s constructor would make of them: every float layer is NaN
+    exactly where a mode is absent (count 0), and the modes come from `_modes`,
+    `_snap_to_eight` and `_spreads` (angles in (-pi, pi], finite spreads).
+    """
 
     NAMES: ClassVar[tuple[str, ...]] = (
         "angle",
