@@ -30,16 +30,16 @@ import os
 
 os.environ.setdefault("RAYON_NUM_THREADS", "1")  # before crowdmap loads its Rust core
 
-import argparse  # noqa: E402
-import re  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import re
+import statistics
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-from crowdmap import CrowdMapper, observations_from_tracks  # noqa: E402
-from crowdmap.datasets import read_tracks  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import numpy as np
+from crowdmap import CrowdMapper, observations_from_tracks
+from crowdmap.datasets import read_tracks
+from numpy.typing import NDArray
 
 INGEST_TARGET = 5e6  # movements/s
 UPDATE_TARGET = 5.0  # ms
@@ -58,9 +58,7 @@ def movements(n: int, width: float, height: float, rng: np.random.Generator) -> 
     )
 
 
-def ingest(
-    mapper: CrowdMapper, obs: NDArray[np.float64], chunk: int
-) -> tuple[float, float]:
+def ingest(mapper: CrowdMapper, obs: NDArray[np.float64], chunk: int) -> tuple[float, float]:
     """Seconds of feeding `obs` in chunks, and of the final flow_map."""
     start = time.perf_counter()
     for i in range(0, obs.shape[0], chunk):
@@ -70,9 +68,7 @@ def ingest(
     return fed - start, time.perf_counter() - fed
 
 
-def updates(
-    mapper: CrowdMapper, args: argparse.Namespace, rng: np.random.Generator
-) -> list[float]:
+def updates(mapper: CrowdMapper, args: argparse.Namespace, rng: np.random.Generator) -> list[float]:
     """ms of partial_fit(args.update movements) + flow_map, args.repeat times."""
     out = []
     for _ in range(args.repeat):

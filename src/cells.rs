@@ -161,7 +161,9 @@ fn prefetch(sample: &Vec<Sample>) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        let end = sample.as_ptr().wrapping_add(sample.len().min(sample.capacity()));
+        let end = sample
+            .as_ptr()
+            .wrapping_add(sample.len().min(sample.capacity()));
         // SAFETY: a prefetch is only a hint; it never faults or reads into the program,
         // whatever the address.
         unsafe { _mm_prefetch::<_MM_HINT_T0>(end.cast()) };
@@ -516,5 +518,40 @@ mod tests {
         assert!(store.take_counts().is_empty());
         store.mark_all_dirty();
         assert_eq!(store.take_dirty().cells.len(), 2);
+    }
+
+    #[test]
+    fn far_apart_and_growing_cells_keep_their_own_samples() {
+        // near cells go through the dense index, far ones through the hash map only
+        let keys = [
+            (0i64, 0i64),
+            (1, 1),
+            (-5, 3),
+            (1_000_000_000, 7),
+            (2, 2),
+            (-5, 3),
+        ];
+        let mut store = CellStore::new(4, KeyKind::Priority);
+        for (i, &(r, c)) in keys.iter().enumerate() {
+            store.ingest(&Chunk {
+                rows: &[r],
+                cols: &[c],
+                priority: &[i as u64],
+                key: None,
+                velocity: &[[i as f64, 0.0]],
+                time: &[0.0],
+                slow: &[false],
+            });
+        }
+        assert_eq!(store.len(), 5);
+        assert_eq!(store.bounds(), Some((-5, 0, 1_000_000_000, 7)));
+        let dirty = store.take_dirty();
+        assert_eq!(
+            dirty.cells,
+            vec![(0, 0), (1, 1), (-5, 3), (1_000_000_000, 7), (2, 2)]
+        );
+        assert_eq!(dirty.offsets, vec![0, 1, 2, 4, 5, 6]);
+        let v: Vec<f64> = dirty.samples.iter().map(|s| s.velocity[0]).collect();
+        assert_eq!(v, vec![0.0, 1.0, 2.0, 5.0, 3.0, 4.0]);
     }
 }

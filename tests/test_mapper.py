@@ -709,3 +709,106 @@ def test_forgetting_weighs_an_observation_one_half_life_old_by_half(n: int, cap:
         shares.append(float(np.sum(fm.mode_weight[0, 0][east])))
     # weights 1/2 : 1, so the old flow holds a third of the map's weight, not a fifth
     assert np.mean(shares) == pytest.approx(1 / 3, abs=0.06)
+
+
+# ---------------------------------------------------------------- the per-cell store
+
+MAP_LAYERS = (
+    "mode_angle",
+    "mode_speed",
+    "mode_weight",
+    "mode_count",
+    "cell_count",
+    "mode_kappa",
+    "mode_speed_std",
+    "coverage",
+)
+
+
+def clustered_obs(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Movements [x, y, l, theta] crowding a few 1 m cells (beyond a small sample cap)
+    and scattered elsewhere, some slow, with out-of-order times (s)."""
+    rng = np.random.default_rng(seed)
+    centre = rng.choice(np.array([[0.5, 0.5], [2.5, 1.5], [-1.5, 3.5]]), size=n)
+    scattered = rng.uniform(-3.0, 5.0, (n, 2))
+    xy = np.where(rng.random((n, 1)) < 0.7, centre + rng.normal(0, 0.2, (n, 2)), scattered)
+    length = np.where(rng.random(n) < 0.1, 0.05, rng.gamma(4.0, 0.3, n))
+    theta = rng.choice([0.3, 2.0, -2.5], size=n) + rng.normal(0, 0.3, n)
+    time = rng.uniform(0.0, 600.0, n)
+    return np.column_stack((xy, length, theta)), time
+
+
+@pytest.mark.parametrize("half_life", [None, 120.0])
+@pytest.mark.parametrize("sparse", [False, True])
+def test_maps_are_the_same_however_the_feed_is_chunked(half_life, sparse):
+    obs, time = clustered_obs(3000, seed=11)
+    where = {"origin": (-0.25, 0.25)} if sparse else {"extent": (-2.0, -1.0, 4.0, 4.0)}
+    kwargs = dict(max_samples_per_cell=16, half_life=half_life, directions="8", **where)
+    whole = CrowdMapper(**kwargs).partial_fit(obs, time=time).flow_map()
+    for bounds in ([0, 1, 2, 700, 701, 3000], [0, 999, 2000, 3000]):
+        mapper = CrowdMapper(**kwargs)
+        maps = []
+        for lo, hi in itertools.pairwise(bounds):
+            maps.append(mapper.partial_fit(obs[lo:hi], time=time[lo:hi]).flow_map())
+        snapshot = {name: getattr(maps[0], name).copy() for name in MAP_LAYERS}
+        assert maps[-1].grid == whole.grid
+        for name in MAP_LAYERS:
+            np.testing.assert_array_equal(getattr(maps[-1], name), getattr(whole, name))
+            # a map handed out earlier does not change when the mapper is fed more
+            np.testing.assert_array_equal(getattr(maps[0], name), snapshot[name])
+        # what the mapper skips checking, the FlowMap constructor accepts unchanged
+        again = FlowMap(maps[-1].grid, *(getattr(maps[-1], n) for n in MAP_LAYERS[:5]))
+        np.testing.assert_array_equal(again.mode_angle, maps[-1].mode_angle)
+
+
+def _splitmix64(x: int) -> int:
+    mask = 2**64 - 1
+    z = (x + 0x9E3779B97F4A7C15) & mask
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+    return z ^ (z >> 31)
+
+
+@pytest.mark.parametrize("half_life", [None, 60.0])
+def test_cell_samples_are_the_bottom_k_of_a_slow_reference(half_life):
+    cap, seed, res = 5, 3, 1.0
+    obs, time = clustered_obs(400, seed=2)
+    obs[:40, 2] = 0.0  # slow: counted, never sampled
+    mapper = CrowdMapper(resolution=res, max_samples_per_cell=cap, seed=seed, half_life=half_life)
+    for lo, hi in itertools.pairwise([0, 3, 150, 151, 400]):
+        mapper.partial_fit(obs[lo:hi], time=time[lo:hi])
+
+    # The reference: per cell, every non-slow movement in arrival order, then a stable sort
+    # by key, the `cap` first kept (priorities as the mapper documents them).
+    cells: dict[tuple[int, int], list[tuple[float, int, int]]] = {}
+    counts: dict[tuple[int, int], int] = {}
+    salt = _splitmix64(seed)
+    for i, (x, y, length, _) in enumerate(obs):
+        key = (math.floor(y / res + 1e-9), math.floor(x / res + 1e-9))
+        counts[key] = counts.get(key, 0) + 1
+        if length < mapper.min_speed:
+            continue
+        priority = _splitmix64(i ^ salt)
+        if half_life is None:
+            order_key = priority
+        else:
+            u = (float(priority) + 0.5) / 2.0**64
+            order_key = math.log(-math.log(u)) - time[i] * (math.log(2.0) / half_life)
+        cells.setdefault(key, []).append((order_key, i, priority))
+    want = {key: sorted(entries, key=lambda e: e[0])[:cap] for key, entries in cells.items()}
+
+    keys, offsets, velocity, priority, when = mapper._store.take_dirty()
+    assert {tuple(k) for k in keys.tolist()} == set(counts)
+    for c, key in enumerate(map(tuple, keys.tolist())):
+        got = priority[offsets[c] : offsets[c + 1]].tolist()
+        assert got == [p for _, _, p in want.get(key, [])], key
+        arrivals = [i for _, i, _ in want.get(key, [])]
+        np.testing.assert_array_equal(when[offsets[c] : offsets[c + 1]], time[arrivals])
+        speed = obs[arrivals, 2]
+        np.testing.assert_allclose(
+            velocity[offsets[c] : offsets[c + 1]],
+            np.column_stack((speed * np.cos(obs[arrivals, 3]), speed * np.sin(obs[arrivals, 3]))),
+        )
+    count_keys, count = mapper._store.take_counts()
+    assert dict(zip(map(tuple, count_keys.tolist()), count.tolist(), strict=True)) == counts
+    assert mapper._store.take_dirty()[0].shape == (0, 2)  # flags cleared

@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "CellStore",
     "DStarLite",
     "__version__",
     "astar_cells",
@@ -256,3 +257,67 @@ class DStarLite:
     def goal(self) -> tuple[int, int]: ...
     @property
     def start(self) -> tuple[int, int]: ...
+
+@final
+class CellStore:
+    """Per-cell bounded samples of a crowd-flow mapper, keyed by cell (row, col).
+
+    Each cell keeps the ``cap`` movements with the smallest keys among the non-slow ones
+    it was fed (bottom-k sampling): the keys are the movements' priorities, or with
+    ``float_keys`` the float keys given to `ingest`; ties go to the movement fed first,
+    so the sample is the same whichever chunks the movements came in. A cell also counts
+    every movement fed (slow ones too) and is dirty from its first movement, and again
+    after every non-slow one or `mark_all_dirty`, until `take_dirty`.
+    """
+
+    def __new__(cls, cap: int, float_keys: bool) -> Self:
+        """An empty store of at most ``cap`` (>= 1; ValueError otherwise) samples per cell,
+        ordered by the u64 priorities, or with ``float_keys`` by the keys given to
+        `ingest` (NaN after every number, -0.0 equal to 0.0, as numpy sorts)."""
+    def __len__(self) -> int:
+        """Number of cells fed so far."""
+    def ingest(
+        self,
+        rows: NDArray[np.int64],
+        cols: NDArray[np.int64],
+        priority: NDArray[np.uint64],
+        velocity: NDArray[np.float64],
+        time: NDArray[np.float64],
+        slow: NDArray[np.bool_],
+        key: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Feed N movements, in order: each one's cell (``rows``, ``cols``, (N,)), random
+        ``priority`` (N,), ``velocity`` (N, 2) m/s, ``time`` (N,) s (NaN: unknown) and
+        ``slow`` (N,) (counted, not sampled); ``key`` (N,) exactly when the store has
+        float keys (ValueError otherwise, or on inconsistent shapes)."""
+    def mark_all_dirty(self) -> None:
+        """Mark every cell dirty (with forgetting, when the newest time advanced)."""
+    def take_dirty(
+        self,
+    ) -> tuple[
+        NDArray[np.int64],
+        NDArray[np.int64],
+        NDArray[np.float64],
+        NDArray[np.uint64],
+        NDArray[np.float64],
+    ]:
+        """The dirty cells, in the order they were first fed, and their samples; clears
+        their dirty flags.
+
+        Returns
+        -------
+        cells : shape (C, 2), int64
+            (row, col) of each dirty cell.
+        offsets : shape (C + 1,), int64
+            Cell c owns samples ``offsets[c]:offsets[c + 1]``, sorted by key (ties: fed
+            first).
+        velocity : shape (S, 2), m/s
+        priority : shape (S,), uint64
+        time : shape (S,), s
+        """
+    def take_counts(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(row, col) (C, 2) and count of movements fed (C,) of the cells whose count
+        changed since the last call, in the order they were first fed."""
+    @property
+    def bounds(self) -> tuple[int, int, int, int] | None:
+        """(row_min, col_min, row_max, col_max) of the cells fed, None if none."""

@@ -284,11 +284,19 @@ class FlowMap:
         without the constructor's checks: on a large map they cost more than a small
         update of it (`crowdmap.mapper.CrowdMapper.flow_map`)."""
         out = object.__new__(cls)
-        values = (grid, mode_angle, mode_speed, mode_weight, mode_count, cell_count, meta)
-        values += (mode_kappa, mode_speed_std, coverage)
-        names = ("grid", "mode_angle", "mode_speed", "mode_weight", "mode_count", "cell_count")
-        names += ("meta", "mode_kappa", "mode_speed_std", "coverage")
-        for name, value in zip(names, values, strict=True):
+        values: dict[str, Any] = {
+            "grid": grid,
+            "mode_angle": mode_angle,
+            "mode_speed": mode_speed,
+            "mode_weight": mode_weight,
+            "mode_count": mode_count,
+            "cell_count": cell_count,
+            "meta": meta,
+            "mode_kappa": mode_kappa,
+            "mode_speed_std": mode_speed_std,
+            "coverage": coverage,
+        }
+        for name, value in values.items():
             object.__setattr__(out, name, value)
         return out
 

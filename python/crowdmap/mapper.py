@@ -289,14 +289,18 @@ class CrowdMapper:
         slow = obs[:, 2] / self.dt < self.min_speed
         self.n_slow_ += int(np.count_nonzero(slow))
         rows, cols, inside = self._cell_index(obs[:, :2])
-        self.n_outside_ += int(np.count_nonzero(~inside))
-        obs, rows, cols = obs[inside], rows[inside], cols[inside]
-        priority, slow, when = priority[inside], slow[inside], when[inside]
+        outside = obs.shape[0] - int(np.count_nonzero(inside))
+        self.n_outside_ += outside
+        if outside:  # (copies of every column skipped when all are inside)
+            obs, rows, cols = obs[inside], rows[inside], cols[inside]
+            priority, slow, when = priority[inside], slow[inside], when[inside]
         if obs.shape[0] == 0:
             return self
 
         speed = obs[:, 2] / self.dt
-        velocity = np.column_stack((speed * np.cos(obs[:, 3]), speed * np.sin(obs[:, 3])))
+        velocity = np.empty((obs.shape[0], 2))
+        np.multiply(speed, np.cos(obs[:, 3]), out=velocity[:, 0])
+        np.multiply(speed, np.sin(obs[:, 3]), out=velocity[:, 1])
         # Bottom-k sampling: each cell keeps the `cap` smallest keys, a uniform sample
         # without replacement, the same whichever chunks the observations came in. With
         # forgetting, the keys are exponential clocks of rate 2^(t / half_life), whose
@@ -746,15 +750,16 @@ class _Layers:
     def empty(cls, shape: tuple[int, int], k: int, row0: int, col0: int) -> _Layers:
         """Layers without modes or counts, shape (rows, cols, k)."""
         size = (*shape, k)
-        nan = [np.full(size, np.nan) for _ in range(3)]
         return cls(
-            *nan,
-            np.zeros(size, dtype=np.int64),
-            np.full(size, np.nan),
-            np.full(size, np.nan),
-            np.zeros(shape, dtype=np.int64),
-            row0,
-            col0,
+            angle=np.full(size, np.nan),
+            speed=np.full(size, np.nan),
+            weight=np.full(size, np.nan),
+            count=np.zeros(size, dtype=np.int64),
+            kappa=np.full(size, np.nan),
+            speed_std=np.full(size, np.nan),
+            cell_count=np.zeros(shape, dtype=np.int64),
+            row0=row0,
+            col0=col0,
         )
 
     def clear(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
