@@ -8,11 +8,14 @@ Run from the repository root (after ``pip install -e .``; ATC data default to
 On one core (the Rust core's thread pool is limited to one thread before crowdmap is
 imported; numpy is single-threaded here), it times:
 
-1. ingest: ``--movements`` random movements (uniform start positions, directions and
-   speeds of 0.3 to 2 m/s) over a ``--width`` x ``--height`` m map of ``--resolution`` m
-   cells (`CrowdMapper` with that extent, defaults otherwise), fed with `partial_fit` in
-   chunks of ``--chunk``: movements per second of the `partial_fit` calls alone, and of
-   the calls plus the final `flow_map` (which clusters every cell);
+1. ingest: ``--movements`` random movements with uniform start positions over a
+   ``--width`` x ``--height`` m map of ``--resolution`` m cells (`CrowdMapper` with that
+   extent, defaults otherwise), fed with `partial_fit` in chunks of ``--chunk``:
+   movements per second of the `partial_fit` calls alone, and of the calls plus the
+   final `flow_map` (which clusters every cell). Two kinds of movements: "uniform"
+   (directions uniform, speeds 0.3 to 2 m/s: no flow, so the elbow rule goes to many
+   clusters, the clustering's worst case) and "lanes" (in 2 m bands, alternately east
+   and west, direction noise 0.3 rad, speed 1.2 +- 0.2 m/s: one or two flows per cell);
 2. update: on that map, `partial_fit` of ``--update`` more movements followed by
    `flow_map`, median and range of ``--repeat`` runs, ms;
 3. ATC day: if the ATC tracks are there, the train tracks of every hour (read once,
@@ -46,16 +49,22 @@ UPDATE_TARGET = 5.0  # ms
 ATC_TARGET = 1.0  # s
 
 
-def movements(n: int, width: float, height: float, rng: np.random.Generator) -> NDArray[np.float64]:
-    """n movements [x, y, l, theta] (1 s window) starting uniformly on the map."""
-    return np.column_stack(
-        (
-            rng.uniform(0.0, width, n),
-            rng.uniform(0.0, height, n),
-            rng.uniform(0.3, 2.0, n),
-            rng.uniform(-np.pi, np.pi, n),
-        )
-    )
+KINDS = ("uniform", "lanes")
+LANE_WIDTH = 2.0  # m
+
+
+def movements(
+    n: int, width: float, height: float, kind: str, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """n movements [x, y, l, theta] (1 s window) starting uniformly on the map; `kind`
+    is one of `KINDS` (see the module docstring)."""
+    x, y = rng.uniform(0.0, width, n), rng.uniform(0.0, height, n)
+    if kind == "uniform":
+        return np.column_stack((x, y, rng.uniform(0.3, 2.0, n), rng.uniform(-np.pi, np.pi, n)))
+    west = np.floor(y / LANE_WIDTH) % 2 == 1
+    theta = np.where(west, np.pi, 0.0) + rng.normal(0.0, 0.3, n)
+    speed = np.maximum(rng.normal(1.2, 0.2, n), 0.3)
+    return np.column_stack((x, y, speed, theta))
 
 
 def ingest(mapper: CrowdMapper, obs: NDArray[np.float64], chunk: int) -> tuple[float, float]:
@@ -68,11 +77,13 @@ def ingest(mapper: CrowdMapper, obs: NDArray[np.float64], chunk: int) -> tuple[f
     return fed - start, time.perf_counter() - fed
 
 
-def updates(mapper: CrowdMapper, args: argparse.Namespace, rng: np.random.Generator) -> list[float]:
+def updates(
+    mapper: CrowdMapper, args: argparse.Namespace, kind: str, rng: np.random.Generator
+) -> list[float]:
     """ms of partial_fit(args.update movements) + flow_map, args.repeat times."""
     out = []
     for _ in range(args.repeat):
-        obs = movements(args.update, args.width, args.height, rng)
+        obs = movements(args.update, args.width, args.height, kind, rng)
         start = time.perf_counter()
         mapper.partial_fit(obs).flow_map()
         out.append(1e3 * (time.perf_counter() - start))
@@ -118,48 +129,52 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
 
-    rng = np.random.default_rng(args.seed)
-    obs = movements(args.movements, args.width, args.height, rng)
     extent = (0.0, 0.0, args.width, args.height)
-    mapper = CrowdMapper(resolution=args.resolution, extent=extent)
-    cells = mapper.grid.shape[0] * mapper.grid.shape[1] if mapper.grid else 0
-    feed, first_map = ingest(mapper, obs, args.chunk)
-    small = updates(mapper, args, rng)
-
-    rate = args.movements / feed
-    rate_map = args.movements / (feed + first_map)
-    median = statistics.median(small)
+    grid = CrowdMapper(resolution=args.resolution, extent=extent).grid
+    assert grid is not None  # a mapper with an extent has its grid
+    shape = grid.shape
     print(
         f"CrowdMapper on one core (RAYON_NUM_THREADS={os.environ['RAYON_NUM_THREADS']}); "
         f"{args.movements:,} movements over a {args.width:g} x {args.height:g} m map of "
-        f"{args.resolution:g} m cells ({cells:,} cells), chunks of {args.chunk:,}"
+        f"{args.resolution:g} m cells ({shape[0] * shape[1]:,} cells), chunks of {args.chunk:,}"
     )
     print()
-    print(f"| {'measure':58s} | {'result':>22s} | {'target':>14s} | verdict |")
-    print(f"|{'-' * 60}|{'-' * 24}|{'-' * 16}|---------|")
-    print(
-        f"| {'ingest (partial_fit calls)':58s} | {rate:>14,.0f} mov/s | {'>= 5,000,000':>14s} "
-        f"| {verdict(rate >= INGEST_TARGET, f'{rate / INGEST_TARGET:.2f}x of it')} |"
-    )
-    print(
-        f"| {'ingest + final flow_map (' + f'{first_map:.2f} s)':58s} | "
-        f"{rate_map:>14,.0f} mov/s | {'':>14s} | |"
-    )
-    print(
-        f"| {f'partial_fit({args.update:,}) + flow_map, median of {args.repeat}':58s} | "
-        f"{median:>8.2f} ms ({min(small):.1f}-{max(small):.1f}) | {'<= 5 ms':>14s} "
-        f"| {verdict(median <= UPDATE_TARGET, f'{median / UPDATE_TARGET:.1f}x of it')} |"
-    )
+    print(f"| {'measure':62s} | {'result':>24s} | {'target':>12s} | verdict |")
+    print(f"|{'-' * 64}|{'-' * 26}|{'-' * 14}|---------|")
+    for kind in KINDS:
+        rng = np.random.default_rng(args.seed)
+        obs = movements(args.movements, args.width, args.height, kind, rng)
+        mapper = CrowdMapper(resolution=args.resolution, extent=extent)
+        feed, first_map = ingest(mapper, obs, args.chunk)
+        small = updates(mapper, args, kind, rng)
+        rate = args.movements / feed
+        rate_map = args.movements / (feed + first_map)
+        median = statistics.median(small)
+        print(
+            f"| {kind + ': ingest (partial_fit calls)':62s} | {rate:>18,.0f} mov/s "
+            f"| {'>= 5,000,000':>12s} "
+            f"| {verdict(rate >= INGEST_TARGET, f'{rate / INGEST_TARGET:.2f}x of it')} |"
+        )
+        print(
+            f"| {kind + f': ingest + final flow_map ({first_map:.2f} s)':62s} | "
+            f"{rate_map:>18,.0f} mov/s | {'':>12s} | |"
+        )
+        label = f"{kind}: partial_fit({args.update:,}) + flow_map, median of {args.repeat}"
+        print(
+            f"| {label:62s} | {median:>9.2f} ms ({min(small):.1f}-{max(small):.1f}) "
+            f"| {'<= 5 ms':>12s} "
+            f"| {verdict(median <= UPDATE_TARGET, f'{median / UPDATE_TARGET:.1f}x of it')} |"
+        )
     for half_life in (None, 1800.0):
         day = atc_day(args.atc_root, half_life)
         label = "no forgetting" if half_life is None else f"half_life {half_life:g} s"
         if day is None:
-            print(f"| {'ATC day: no tracks under ' + str(args.atc_root):58s} | | | |")
+            print(f"| {'ATC day: no tracks under ' + str(args.atc_root):62s} | | | |")
             break
         hours, n, sec = day
         print(
-            f"| {f'ATC day, {hours} hours, {n:,} movements, {label}':58s} | "
-            f"{sec:>16.3f} s | {'< 1 s':>14s} "
+            f"| {f'ATC day, {hours} hours, {n:,} movements, {label}':62s} | "
+            f"{sec:>22.3f} s | {'< 1 s':>12s} "
             f"| {verdict(sec < ATC_TARGET, f'{sec / ATC_TARGET:.1f}x of it')} |"
         )
 

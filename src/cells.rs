@@ -188,14 +188,13 @@ pub struct Chunk<'a> {
     pub slow: &'a [bool],
 }
 
-/// The dirty cells' samples, concatenated in the order the cells were first fed.
+/// The dirty cells, in the order they were first fed.
 #[derive(Debug, Default, PartialEq)]
-pub struct DirtySamples {
+pub struct DirtyCells {
     /// (row, col) per cell.
     pub cells: Vec<(i64, i64)>,
-    /// Cell c owns samples `offsets[c]..offsets[c + 1]`, sorted by (key, arrival).
+    /// Cell c owns the samples `offsets[c]..offsets[c + 1]` of those emitted.
     pub offsets: Vec<usize>,
-    pub samples: Vec<Sample>,
 }
 
 /// Per-cell bounded samples keyed by (row, col).
@@ -354,29 +353,42 @@ impl CellStore {
         }
     }
 
-    /// The dirty cells' samples; their dirty flags are cleared.
-    pub fn take_dirty(&mut self) -> DirtySamples {
+    /// The dirty cells and their samples (`emit`ted in order: cell by cell, each sorted
+    /// by (key, arrival)); their dirty flags are cleared.
+    pub fn take_dirty(&mut self, mut emit: impl FnMut(&Sample)) -> DirtyCells {
         let mut dirty = std::mem::take(&mut self.dirty);
         dirty.sort_unstable();
         let kind = self.kind;
-        let mut out = DirtySamples {
+        let mut out = DirtyCells {
             cells: Vec::with_capacity(dirty.len()),
             offsets: Vec::with_capacity(dirty.len() + 1),
-            samples: Vec::new(),
         };
         out.offsets.push(0);
+        let mut total = 0;
         for &s in &dirty {
             let cell = &mut self.cells[s];
             cell.dirty = false;
-            cell.sample.sort_unstable_by(|a, b| kind.cmp(a, b)); // a total order: no ties
+            // (key, arrival) is a total order, so an unstable sort is deterministic
+            match kind {
+                KeyKind::Priority => cell
+                    .sample
+                    .sort_unstable_by_key(|s| (s.priority, s.arrival)),
+                KeyKind::Float => cell.sample.sort_unstable_by(|a, b| kind.cmp(a, b)),
+            }
             cell.last = cell.sample.len().saturating_sub(1);
+            cell.sample.iter().for_each(&mut emit);
+            total += cell.sample.len();
             out.cells.push(self.keys[s]);
-            out.samples.extend_from_slice(&cell.sample);
-            out.offsets.push(out.samples.len());
+            out.offsets.push(total);
         }
         dirty.clear();
         self.dirty = dirty; // keep the allocation
         out
+    }
+
+    /// Number of samples of the dirty cells.
+    pub fn dirty_samples(&self) -> usize {
+        self.dirty.iter().map(|&s| self.cells[s].sample.len()).sum()
     }
 
     /// (row, col) and count of every cell whose count changed since the last call, in
@@ -485,12 +497,8 @@ mod tests {
                         &slow[start..end],
                     ));
                 }
-                let got: Vec<f64> = store
-                    .take_dirty()
-                    .samples
-                    .iter()
-                    .map(|s| s.velocity[0])
-                    .collect();
+                let mut got = Vec::new();
+                store.take_dirty(|s| got.push(s.velocity[0]));
                 assert_eq!(got, want, "{kind:?}, chunks of {step}");
             }
         }
@@ -510,14 +518,14 @@ mod tests {
         ));
         assert_eq!(store.len(), 2);
         assert_eq!(store.bounds(), Some((1, 1, 2, 2)));
-        let dirty = store.take_dirty();
+        let dirty = store.take_dirty(|_| {});
         assert_eq!(dirty.cells, vec![(1, 1), (2, 2)]);
         assert_eq!(dirty.offsets, vec![0, 1, 1]);
-        assert_eq!(store.take_dirty().cells, Vec::<(i64, i64)>::new());
+        assert_eq!(store.take_dirty(|_| {}).cells, Vec::<(i64, i64)>::new());
         assert_eq!(store.take_counts(), vec![((1, 1), 2), ((2, 2), 1)]);
         assert!(store.take_counts().is_empty());
         store.mark_all_dirty();
-        assert_eq!(store.take_dirty().cells.len(), 2);
+        assert_eq!(store.take_dirty(|_| {}).cells.len(), 2);
     }
 
     #[test]
@@ -545,13 +553,13 @@ mod tests {
         }
         assert_eq!(store.len(), 5);
         assert_eq!(store.bounds(), Some((-5, 0, 1_000_000_000, 7)));
-        let dirty = store.take_dirty();
+        let mut v = Vec::new();
+        let dirty = store.take_dirty(|s| v.push(s.velocity[0]));
         assert_eq!(
             dirty.cells,
             vec![(0, 0), (1, 1), (-5, 3), (1_000_000_000, 7), (2, 2)]
         );
         assert_eq!(dirty.offsets, vec![0, 1, 2, 4, 5, 6]);
-        let v: Vec<f64> = dirty.samples.iter().map(|s| s.velocity[0]).collect();
         assert_eq!(v, vec![0.0, 1.0, 2.0, 5.0, 3.0, 4.0]);
     }
 }

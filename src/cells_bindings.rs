@@ -121,17 +121,16 @@ impl CellStore {
 
     /// The dirty cells and their samples; clears their dirty flags (see `_core.pyi`).
     fn take_dirty<'py>(&mut self, py: Python<'py>) -> DirtyOut<'py> {
-        let dirty = self.inner.take_dirty();
-        let n = dirty.samples.len();
-        let mut velocity = Array2::<f64>::zeros((n, 2));
+        let n = self.inner.dirty_samples();
+        let mut velocity = Vec::with_capacity(2 * n);
         let mut priority = Vec::with_capacity(n);
         let mut time = Vec::with_capacity(n);
-        for (i, s) in dirty.samples.iter().enumerate() {
-            velocity[[i, 0]] = s.velocity[0];
-            velocity[[i, 1]] = s.velocity[1];
+        let dirty = self.inner.take_dirty(|s| {
+            velocity.extend_from_slice(&s.velocity);
             priority.push(s.priority);
             time.push(s.time);
-        }
+        });
+        let velocity = Array2::from_shape_vec((n, 2), velocity).expect("2 values per sample");
         let offsets: Vec<i64> = dirty.offsets.iter().map(|&o| o as i64).collect();
         (
             key_array(dirty.cells.into_iter()).into_pyarray(py),

@@ -817,8 +817,14 @@ def _modes(
     total = np.where(valid, counts, 0).sum(axis=1)
     count = counts[valid]
     cell = np.repeat(np.arange(n.size), sizes)
-    d2 = (velocity[:, 0, None] - cx[cell]) ** 2 + (velocity[:, 1, None] - cy[cell]) ** 2
-    d2[~valid[cell]] = np.inf
+    # each sample's nearest centre, the first on a tie (as argmin); slot 0 is always valid
+    vx, vy = velocity[:, 0], velocity[:, 1]
+    best = (vx - cx[cell, 0]) ** 2 + (vy - cy[cell, 0]) ** 2
+    label = np.zeros(cell.size, dtype=np.intp)
+    for j in range(1, k):
+        d2 = (vx - cx[cell, j]) ** 2 + (vy - cy[cell, j]) ** 2
+        nearer = valid[cell, j] & (d2 < best)
+        best[nearer], label[nearer] = d2[nearer], j
     first = np.cumsum(n) - n
     return _Modes(
         angle=wrap_angle(np.arctan2(cy[valid], cx[valid])),
@@ -826,7 +832,7 @@ def _modes(
         weight=count / np.repeat(total, n),
         count=count,
         n=n.astype(np.int64),
-        labels=first[cell] + np.argmin(d2, axis=1),
+        labels=first[cell] + label,
     )
 
 
