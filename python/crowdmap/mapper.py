@@ -337,6 +337,8 @@ class CrowdMapper:
             return offsets, velocity
         sizes = np.diff(offsets)
         full = np.repeat(sizes >= self.max_samples_per_cell, sizes)
+        # exp2 (like the logs of `_time_keys`) stays numpy's: another libm's could round
+        # differently in the last bit and keep a different sample
         age = self.time_ - time
         v = (_splitmix64(priority).astype(np.float64) + 0.5) / 2.0**64
         keep = full | (v < np.exp2(-age / self.half_life))
@@ -470,7 +472,10 @@ class CrowdMapper:
         if self.grid is None or self.extent is None:  # both None or both set (__init__)
             rows, cols = cell_indices(xy, self.origin, self.resolution)
             return rows, cols, np.ones(xy.shape[0], dtype=bool)
-        rows, cols, inside = self.grid.cell_of(xy)
+        # `Grid.cell_of`'s lookup; the indices of points outside are left as they come
+        rows, cols = cell_indices(xy, self.grid.origin, self.grid.resolution)
+        n_rows, n_cols = self.grid.shape
+        inside = (rows >= 0) & (rows < n_rows) & (cols >= 0) & (cols < n_cols)
         # The grid is rounded up to whole cells; the extent itself is what counts.
         x_min, y_min, x_max, y_max = self.extent
         within = (xy[:, 0] >= x_min) & (xy[:, 0] < x_max) & (xy[:, 1] >= y_min) & (xy[:, 1] < y_max)
