@@ -4,7 +4,7 @@
 use numpy::ndarray::{Array2, Array3, Array4};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
-    PyReadonlyArray4,
+    PyReadonlyArray3, PyReadonlyArray4,
 };
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -159,6 +159,55 @@ fn kmeans_cells<'py>(
         norms.into_pyarray(py),
         chosen.into_pyarray(py),
     ))
+}
+
+/// Each point's nearest centre among its cell's first `n[c]` (see `_core.pyi`).
+#[pyfunction]
+fn nearest_centers<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, i64>,
+    centers: PyReadonlyArray3<'py, f64>,
+    n: PyReadonlyArray1<'py, i64>,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    let (p, o, c, n) = (
+        points.as_array(),
+        offsets.as_array(),
+        centers.as_array(),
+        n.as_array(),
+    );
+    let (cells, k, two) = c.dim();
+    let bad_offsets = o.len() != cells + 1
+        || o.first() != Some(&0)
+        || o.last().is_none_or(|&last| last as usize != p.nrows())
+        || o.windows(2).into_iter().any(|w| w[1] < w[0]);
+    let bad_n = n.len() != cells || n.iter().any(|&m| m < 1 || m as usize > k);
+    if p.ncols() != 2 || two != 2 || bad_offsets || bad_n {
+        return Err(PyValueError::new_err(
+            "points, offsets, centers, n: expected (N, 2), (C + 1,) from 0 to N, never \
+             decreasing, (C, K, 2) and (C,) in 1..=K",
+        ));
+    }
+    let mut out = Vec::with_capacity(p.nrows());
+    for cell in 0..cells {
+        for i in o[cell] as usize..o[cell + 1] as usize {
+            let (x, y) = (p[[i, 0]], p[[i, 1]]);
+            // the squares summed as numpy's ((x - cx) ** 2 + (y - cy) ** 2); first on a tie
+            let d2 = |j: usize| {
+                let (dx, dy) = (x - c[[cell, j, 0]], y - c[[cell, j, 1]]);
+                dx * dx + dy * dy
+            };
+            let (mut best, mut label) = (d2(0), 0);
+            for j in 1..n[cell] as usize {
+                let d = d2(j);
+                if d < best {
+                    (best, label) = (d, j);
+                }
+            }
+            out.push(label as i64);
+        }
+    }
+    Ok(out.into_pyarray(py))
 }
 
 /// Apply an elbow rule to precomputed WSS values (see `_core.pyi`).
@@ -441,6 +490,7 @@ fn contiguous<'a, D: numpy::ndarray::Dimension>(
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kmeans_cells, m)?)?;
     m.add_function(wrap_pyfunction!(select_k, m)?)?;
+    m.add_function(wrap_pyfunction!(nearest_centers, m)?)?;
     m.add_function(wrap_pyfunction!(flow_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(flow_mixture_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(flow_group_count, m)?)?;

@@ -244,3 +244,20 @@ def test_bad_points_shape():
         _core.kmeans_cells(
             np.zeros((4, 3)), np.array([0, 4], np.int64), np.array([0], np.uint64), 2
         )
+
+
+def test_nearest_centers_is_numpys_argmin_within_each_cell():
+    rng = np.random.default_rng(4)
+    sizes = np.array([5, 0, 17, 1])
+    n = np.array([3, 1, 4, 2])
+    offsets = np.concatenate(([0], np.cumsum(sizes)))
+    points = np.round(rng.normal(size=(sizes.sum(), 2)), 1)  # rounded: tied distances
+    centers = np.round(rng.normal(size=(4, 4, 2)), 1)
+    centers[2, 3] = centers[2, 1]  # two equal centres: the first wins
+    got = _core.nearest_centers(points, offsets, centers, n)
+    for c in range(4):
+        p = points[offsets[c] : offsets[c + 1]]
+        d2 = np.sum((p[:, None, :] - centers[c, None, : n[c]]) ** 2, axis=2)
+        np.testing.assert_array_equal(got[offsets[c] : offsets[c + 1]], np.argmin(d2, axis=1))
+    with pytest.raises(ValueError):
+        _core.nearest_centers(points, offsets, centers, np.array([0, 1, 1, 1]))

@@ -347,7 +347,8 @@ def spy_on_core(monkeypatch) -> list[int]:
         calls.append(len(offsets) - 1)
         return real(points, offsets, *args, **kwargs)
 
-    core = SimpleNamespace(kmeans_cells=spy, CellStore=mapper_module._core.CellStore)
+    public = {name: getattr(mapper_module._core, name) for name in mapper_module._core.__all__}
+    core = SimpleNamespace(**{**public, "kmeans_cells": spy})
     monkeypatch.setattr(mapper_module, "_core", core)
     return calls
 

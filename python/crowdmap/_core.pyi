@@ -16,6 +16,7 @@ __all__ = [
     "flow_mixture_log_likelihood",
     "kmeans_cells",
     "lidar_log_likelihood",
+    "nearest_centers",
     "select_k",
 ]
 
@@ -84,6 +85,21 @@ def kmeans_cells(
     ValueError
         If shapes or offsets are inconsistent, a count parameter is 0 or a rule parameter
         is out of range.
+    """
+
+def nearest_centers(
+    points: NDArray[np.float64],
+    offsets: NDArray[np.int64],
+    centers: NDArray[np.float64],
+    n: NDArray[np.int64],
+) -> NDArray[np.int64]:
+    """Index of each point's nearest centre, shape (N,), int64.
+
+    Cell ``c`` owns ``points[offsets[c]:offsets[c + 1]]`` ((N, 2); ``offsets`` (C + 1,)
+    from 0 to N, never decreasing) and the centres ``centers[c, :n[c]]`` ((C, K, 2); ``n``
+    (C,) in 1..K). Squared distances are summed as numpy's ``(x - cx) ** 2 + (y - cy) ** 2``
+    and the first centre wins a tie, as ``np.argmin`` does. ValueError on inconsistent
+    shapes.
     """
 
 def select_k(

@@ -822,14 +822,8 @@ def _modes(
     total = np.where(valid, counts, 0).sum(axis=1)
     count = counts[valid]
     cell = np.repeat(np.arange(n.size), sizes)
-    # each sample's nearest centre, the first on a tie (as argmin); slot 0 is always valid
-    vx, vy = velocity[:, 0], velocity[:, 1]
-    best = (vx - cx[cell, 0]) ** 2 + (vy - cy[cell, 0]) ** 2
-    label = np.zeros(cell.size, dtype=np.intp)
-    for j in range(1, k):
-        d2 = (vx - cx[cell, j]) ** 2 + (vy - cy[cell, j]) ** 2
-        nearer = valid[cell, j] & (d2 < best)
-        best[nearer], label[nearer] = d2[nearer], j
+    offsets = np.concatenate(([0], np.cumsum(sizes)))
+    label = _core.nearest_centers(velocity, offsets, np.stack((cx, cy), axis=-1), n)
     first = np.cumsum(n) - n
     return _Modes(
         angle=wrap_angle(np.arctan2(cy[valid], cx[valid])),
