@@ -132,6 +132,12 @@ class CrowdMapper:
         observations in the same order give the same map, bit for bit, however they are
         split into `partial_fit` chunks.
 
+    Notes
+    -----
+    The per-cell samples live in the Rust core (`crowdmap._core.CellStore`), which
+    cannot be pickled, so neither can a mapper: save its `flow_map` (`FlowMap.save`), or
+    keep the observations and feed a new mapper.
+
     Attributes
     ----------
     n_observations_ : int
