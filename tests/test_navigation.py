@@ -199,7 +199,8 @@ def test_plan_and_navigation_commands(tmp_path) -> None:
     )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
-    assert out["found"] and out["length"] > 15 and out["path"][0] == [2.25, 5.25]
+    assert out["found"] and out["length"] > 15
+    assert out["path"][0] == [2.0, 5.0] and out["path"][-1] == [17.0, 5.0]
     res = crowdmap(
         "plan", "--map", map_path, "--scene-file", scene_file, "--start", "10,5", "--goal", "17,5"
     )

@@ -221,6 +221,32 @@ def test_live_layer_replaces_the_mapped_costs_of_the_cells_it_covers_only() -> N
         cm.blocked = np.ones_like(blocked)  # type: ignore[misc]
 
 
+@pytest.mark.parametrize("name", ["astar-shortest", "astar-social", "crowdplanner"])
+def test_paths_run_from_the_start_point_to_the_goal_point(name: str) -> None:
+    # Start and goal off their cells' centres: a path through centres only would stop
+    # 0.35 m from a goal on a cell corner, most of the 0.5 m success radius.
+    grid = Grid((0, 0), 0.5, (12, 80))
+    cm = Costmap.build(grid, flow_map=_flow_map(grid, np.zeros((12, 80))))
+    planner = make_planner(name, cm)
+    plan = planner.plan((1.1, 3.0), (39.0, 3.0))
+    assert plan.found
+    np.testing.assert_array_equal(plan.xy[0], [1.1, 3.0])
+    np.testing.assert_array_equal(plan.xy[-1], [39.0, 3.0])
+    np.testing.assert_allclose(plan.xy[1:-1], cm.center(plan.cells[1:-1]))
+    assert plan.length == pytest.approx(np.linalg.norm(np.diff(plan.xy, axis=0), axis=1).sum())
+    if name == "crowdplanner":  # a repair starts at the robot and still ends on the goal
+        xs = np.arange(3.0, 20.0, 0.25)
+        west = np.column_stack(
+            (xs, np.full_like(xs, 3.0), np.ones_like(xs), np.full_like(xs, np.pi))
+        )
+        again = planner.update((2.3, 2.9), LiveFlow.from_observations(grid, west))
+        assert again is not None and again.found
+        np.testing.assert_array_equal(again.xy[0], [2.3, 2.9])
+        np.testing.assert_array_equal(again.xy[-1], [39.0, 3.0])
+    one_cell = planner.plan((1.1, 3.0), (1.2, 3.1))
+    np.testing.assert_array_equal(one_cell.xy, [[1.2, 3.1]])
+
+
 def test_bad_start_and_goal() -> None:
     occ_grid = Grid((0, 0), 0.1, (50, 50))
     occupied = np.zeros(occ_grid.shape, dtype=bool)
@@ -236,7 +262,7 @@ def test_bad_start_and_goal() -> None:
     assert not cm.blocked[tuple(snapped.cells[-1])]
     lost = make_planner("astar-shortest", cm, snap=True).plan((9, 1), (1, 1))  # off the map
     assert lost.found and "off the map" in lost.snapped[0]
-    assert tuple(lost.cells[0]) == (2, 9)
+    assert tuple(lost.cells[0]) == (2, 9) and lost.xy[0, 0] < 5.0  # on the map's edge
     with pytest.raises(InputError, match="planner: expected one of"):
         make_planner("rrt", cm)
     with pytest.raises(InputError, match="c_min"):

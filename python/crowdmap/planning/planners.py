@@ -45,11 +45,14 @@ class Plan:
     cells : (N, 2) int64
         (row, col) from the start cell to the goal cell; empty when no path was found.
     xy : (N, 2)
-        Cell centres, world frame, m.
+        Waypoints, world frame, m: the start point, the centres of the cells between and
+        the goal point (a snapped start or goal is its cell's centre), so a robot that
+        follows the path ends on the goal, not on its cell's centre (up to half a cell's
+        diagonal away).
     cost
         Total move cost under the planner's costs (inf when no path).
     length
-        Path length through the cell centres, m.
+        Path length through the waypoints, m.
     snapped
         Notes on a start or goal moved to the nearest free cell (``snap=True``).
     """
@@ -105,7 +108,12 @@ class GridPlanner(ABC):
         None to keep it (a planner that plans once always returns None)."""
         return None
 
-    def _resolve(self, xy: ArrayLike, name: str, notes: list[str]) -> tuple[int, int]:
+    def _resolve(
+        self, xy: ArrayLike, name: str, notes: list[str]
+    ) -> tuple[tuple[int, int], NDArray[np.float64]]:
+        """The cell of world point `xy` and the point the path should start or end at:
+        `xy` itself, or with ``snap=True`` the nearest point on the map, or the centre of
+        the nearest free cell when its own is blocked."""
         p = np.asarray(xy, dtype=np.float64).reshape(2)
         if self.snap:
             # Off the map (a lost robot, say): start from the nearest cell on it.
@@ -114,11 +122,10 @@ class GridPlanner(ABC):
             inside = np.clip(p, [x0 + eps, y0 + eps], [x1 - eps, y1 - eps])
             if not np.array_equal(inside, p):
                 notes.append(f"{name} ({p[0]:g}, {p[1]:g}) is off the map; planning from its edge")
-            cell = self.costmap.cell_of(inside, name)
-        else:
-            cell = self.costmap.cell_of(p, name)
+            p = inside
+        cell = self.costmap.cell_of(p, name)
         if not self.costmap.blocked[cell]:
-            return cell
+            return cell, p
         if not self.snap:
             raise InputError(
                 f"{name}: ({p[0]:g}, {p[1]:g}) is blocked: inside an obstacle, within the "
@@ -128,14 +135,22 @@ class GridPlanner(ABC):
         free = self.costmap.nearest_free(cell)
         moved = self.costmap.center(np.array([free]))[0]
         notes.append(f"{name} snapped from ({p[0]:g}, {p[1]:g}) to ({moved[0]:g}, {moved[1]:g})")
-        return free
+        return free, moved
 
-    def _make(self, found: tuple[NDArray[np.int64], float] | None, notes: list[str]) -> Plan:
+    def _make(
+        self,
+        found: tuple[NDArray[np.int64], float] | None,
+        notes: list[str],
+        start: NDArray[np.float64],
+        goal: NDArray[np.float64],
+    ) -> Plan:
+        """The `Plan` of a search result, from point `start` to point `goal` (m)."""
         if found is None:
             empty = np.zeros((0, 2))
             return Plan(empty.astype(np.int64), empty, float("inf"), float("inf"), tuple(notes))
         cells, cost = found
         xy = self.costmap.center(cells)
+        xy[0], xy[-1] = start, goal  # one cell: the goal
         length = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
         return Plan(cells, xy, float(cost), length, tuple(notes))
 
@@ -159,12 +174,12 @@ class AStarPlanner(GridPlanner):
 
     def plan(self, start: ArrayLike, goal: ArrayLike) -> Plan:
         notes: list[str] = []
-        s = self._resolve(start, "start", notes)
-        g = self._resolve(goal, "goal", notes)
+        s, start_xy = self._resolve(start, "start", notes)
+        g, goal_xy = self._resolve(goal, "goal", notes)
         costs = self.costmap.move_costs(flow=self.flow)
         # Distance-only moves cost exactly their length, so the full resolution is exact.
         h = self.costmap.h_scale if self.flow else self.costmap.grid.resolution
-        return self._make(shortest_path(costs, s, g, h), notes)
+        return self._make(shortest_path(costs, s, g, h), notes, start_xy, goal_xy)
 
 
 class CrowdPlanner(GridPlanner):
@@ -199,14 +214,15 @@ class CrowdPlanner(GridPlanner):
         self._search: DStarLite | None = None
         self._costs: NDArray[np.float64] | None = None
         self._current: Plan | None = None
+        self._goal_xy = np.zeros(2)
 
     def plan(self, start: ArrayLike, goal: ArrayLike) -> Plan:
         notes: list[str] = []
-        s = self._resolve(start, "start", notes)
-        g = self._resolve(goal, "goal", notes)
+        s, start_xy = self._resolve(start, "start", notes)
+        g, self._goal_xy = self._resolve(goal, "goal", notes)
         self._costs = self.costmap.move_costs(flow=True)
         self._search = DStarLite(self._costs, s, g, self.costmap.h_scale)
-        self._current = self._make(self._search.plan(), notes)
+        self._current = self._make(self._search.plan(), notes, start_xy, self._goal_xy)
         return self._current
 
     def update(self, pose: ArrayLike, live: LiveFlow | None = None) -> Plan | None:
@@ -215,7 +231,9 @@ class CrowdPlanner(GridPlanner):
         if self._search is None or self._costs is None or self._current is None:
             raise InputError("update: call plan(start, goal) first")
         notes: list[str] = []
-        s = self._resolve(np.asarray(pose, dtype=np.float64).reshape(-1)[:2], "start", notes)
+        s, start_xy = self._resolve(
+            np.asarray(pose, dtype=np.float64).reshape(-1)[:2], "start", notes
+        )
         self._search.move_start(s)
         costs = self.costmap.move_costs(flow=True, live=live)
         changed = np.argwhere(np.any(costs != self._costs, axis=2))
@@ -223,7 +241,7 @@ class CrowdPlanner(GridPlanner):
             (r0, c0), (r1, c1) = changed.min(axis=0), changed.max(axis=0) + 1
             self._search.update(int(r0), int(c0), costs[r0:r1, c0:c1])
             self._costs = costs
-        repaired = self._make(self._search.plan(), notes)
+        repaired = self._make(self._search.plan(), notes, start_xy, self._goal_xy)
         if not repaired.found:
             self._current = repaired
             return repaired
