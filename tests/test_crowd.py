@@ -67,6 +67,26 @@ def test_flow_walkers_reappear_at_a_source(crowd):
     assert crowd.n_respawns == 1 and crowd.n_replaced == 0
 
 
+def test_newcomers_are_placed_clear_of_the_robot() -> None:
+    # The robot stands in a corner of the 1 x 1 m source: a quarter of the source is
+    # within 0.55 m of it, so 20 arrivals placed without regard to it land there.
+    robot = np.array([1.5, 7.5])
+    near = {}
+    for keep_clear in (None, robot):
+        c = Crowd(parse_scene(SCENE, "crowd.yaml"), np.random.default_rng(0))
+        c.initial_positions()
+        gaps = []
+        for _ in range(20):
+            pos = c.current_targets()
+            pos[0] = [15.0, 2.0]
+            pos[1] = c.current_targets()[1]  # at its sink: a newcomer at the source
+            _, respawned, spots = c.targets(pos, moving(), 0.1, keep_clear=keep_clear)
+            assert respawned.tolist() == [1]
+            gaps.append(np.linalg.norm(spots[0] - robot))
+        near[keep_clear is not None] = min(gaps)
+    assert near[False] < 0.5 < near[True]  # a walker's 2 radii (0.5 m) + 0.05 m clear
+
+
 def test_stuck_walkers_are_replaced(crowd):
     pos = np.array([[15.0, 5.0], [15.0, 8.0]])
     steps = round(STUCK_AFTER / 0.1)

@@ -176,7 +176,11 @@ class Crowd:
     # ------------------------------------------------------------------ steps
 
     def targets(
-        self, positions: NDArray[np.float64], velocities: NDArray[np.float64], dt: float
+        self,
+        positions: NDArray[np.float64],
+        velocities: NDArray[np.float64],
+        dt: float,
+        keep_clear: ArrayLike | None = None,
     ) -> tuple[NDArray, NDArray, NDArray]:
         """Advance everyone who reached their target; respawn arrived flow walkers and
         replace stuck walkers.
@@ -187,6 +191,9 @@ class Crowd:
             Current world positions (m) and velocities (m/s), shape (N, 2) each.
         dt
             Time since the previous call, s.
+        keep_clear
+            Optional (x, y) of the robot: a newcomer is placed clear of it as of everyone
+            else (as in `initial_positions`), never on top of it.
 
         Returns
         -------
@@ -202,6 +209,7 @@ class Crowd:
             raise InputError(
                 f"positions, velocities: expected shape ({len(self)}, 2), got {p.shape}"
             )
+        robot = np.empty((0, 2)) if keep_clear is None else np.asarray(keep_clear)[None, :2]
         speed = np.linalg.norm(velocities, axis=1)
         self._still = np.where(speed < STILL_SPEED, self._still + dt, 0.0)
         # Arrived: near the target, or pushed past it (beyond the line through the target
@@ -216,9 +224,9 @@ class Crowd:
         for i in stuck.tolist():
             g = self.scene.pedestrians[self.walkers.group[i]]
             if isinstance(g.route, LoopRoute):
-                spot = self._place_on_path(i, np.delete(p, i, axis=0))
+                spot = self._place_on_path(i, np.vstack((np.delete(p, i, axis=0), robot)))
             else:
-                spot = self._new_journey(i, g.route, p)
+                spot = self._new_journey(i, g.route, p, robot)
             self._still[i] = 0.0
             respawned.append(i)
             spots.append(spot)
@@ -234,7 +242,7 @@ class Crowd:
             elif self._next[i] + 1 < len(self._path[i]):
                 self._next[i] += 1
             else:
-                spot = self._new_journey(i, g.route, p)
+                spot = self._new_journey(i, g.route, p, robot)
                 respawned.append(i)
                 spots.append(spot)
                 p[i] = spot
@@ -246,10 +254,14 @@ class Crowd:
             np.asarray(spots, dtype=np.float64).reshape(-1, 2),
         )
 
-    def _new_journey(self, i: int, route: FlowRoute, positions: NDArray[np.float64]) -> NDArray:
-        """Send flow walker i on a new journey from a free spot of a source; returns it."""
+    def _new_journey(
+        self, i: int, route: FlowRoute, positions: NDArray[np.float64], robot: NDArray[np.float64]
+    ) -> NDArray:
+        """Send flow walker i on a new journey from a free spot of a source, clear of the
+        others (`positions`, N x 2) and the `robot` (0 or 1 x 2); returns the spot."""
         journey = self._journey(i, route)
-        spot = self._respawn_spot(i, route, positions, journey[0])
+        # the robot goes last, so index i is still walker i
+        spot = self._respawn_spot(i, route, np.vstack((positions, robot)), journey[0])
         self._path[i] = np.vstack((spot, journey[1:]))
         self._next[i] = 1
         self._origin[i] = spot

@@ -221,7 +221,9 @@ class CrowdEpisode:
         engine = self._engine
         # the last reading: the engine's recorded states change only when it steps
         positions, velocities, pose = self._states
-        targets, respawned, spots = self._crowd.targets(positions, velocities, self.dt)
+        targets, respawned, spots = self._crowd.targets(
+            positions, velocities, self.dt, keep_clear=pose[:2]
+        )
         engine.teleport(respawned, spots)
         engine.set_targets(targets)
         if respawned.size:
