@@ -104,7 +104,8 @@ class RobotControl:
     effective_center
         ORCA only: plan for a point ahead of the wheel axis, navground's handling of a
         non-holonomic robot (otherwise ORCA plans holonomic velocities that the drive
-        can only approximate by turning on the spot). Off by default: it collided more.
+        can only approximate by turning on the spot). Off by default: it collided more
+        (navground's ORCA header marks its effective-centre handling as unfinished).
     max_angular_speed
         Turn-rate limit, rad/s (nav2's velocity smoother default, 2.5; the wheels alone
         would allow 2 x speed / axis, 6.1 rad/s).
@@ -113,7 +114,12 @@ class RobotControl:
         3.2); inf disables them.
     horizon
         ORCA only: the time horizon of its collision prediction, s (the other
-        behaviours have none; every behaviour considers what the robot senses).
+        behaviours have none; every behaviour considers what the robot senses). Shorter
+        than the pedestrians' 5 s: a long horizon fills the robot's velocity space with
+        constraints from people who would pass anyway, and in a dense crowd ORCA then
+        asks for late, large corrections that a differential drive executes by
+        braking in someone's way. 2.5 s had the most successes of 1.5, 2.5 and 5 s on
+        tuning seeds (the README's controller section gives the runs).
     safety_margin
         Extra clearance kept from people and walls, m.
     """
@@ -123,7 +129,7 @@ class RobotControl:
     max_angular_speed: float = 2.5
     max_acceleration: float = 2.5
     max_angular_acceleration: float = 3.2
-    horizon: float = 5.0
+    horizon: float = 2.5
     safety_margin: float = 0.05
 
     def __post_init__(self) -> None:
