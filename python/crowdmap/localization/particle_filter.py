@@ -330,6 +330,8 @@ class ParticleFilter:
             How many independent observations the measurement combines (for the recovery
             averages, see the module docstring).
 
+        Notes
+        -----
         Non-finite log-likelihoods count as the lowest finite one: an all-impossible
         measurement leaves the weights as they were instead of producing NaN.
         """
