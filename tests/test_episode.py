@@ -307,7 +307,7 @@ def test_the_robot_keeps_its_drive_limits_and_bad_controls_are_refused():
     assert turn.max() <= limits.max_angular_speed * 1.01
     assert np.abs(np.diff(speed)).max() / dt <= limits.max_acceleration * 1.05
     for bad in ({"behavior": "teleport"}, {"max_acceleration": 0.0}, {"horizon": math.nan}):
-        with pytest.raises(InputError, match="robot"):
+        with pytest.raises(InputError, match=r"robot behavior|RobotControl\.(max_acc|horizon)"):
             EngineConfig(robot=RobotControl(**bad))
 
 

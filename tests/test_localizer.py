@@ -125,7 +125,7 @@ def test_bad_readings_and_settings_name_the_field():
         FilterConfig(init_std=(0.1, -1.0, 0.0))
     with pytest.raises(InputError, match="max_buffer"):
         FilterConfig(max_buffer=0)
-    with pytest.raises(InputError, match=r"fusion\.min_ess"):
+    with pytest.raises(InputError, match=r"Fusion\.min_ess"):
         Fusion(min_ess=1.5)
 
 
@@ -169,5 +169,5 @@ def test_the_flow_term_steers_a_wide_cloud_fully_and_a_tight_one_hardly():
     assert fusion.cell_weight(wide, 1.0) == 1.0
     assert fusion.cell_weight(tight, 1.0) == pytest.approx(12 * 0.03**2)
     assert Fusion(cell_gate=False).cell_weight(tight, 1.0) == 1.0
-    with pytest.raises(InputError, match=r"fusion\.cell_gate"):
+    with pytest.raises(InputError, match=r"Fusion\.cell_gate"):
         Fusion(cell_gate="yes")  # type: ignore[arg-type]

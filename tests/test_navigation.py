@@ -262,7 +262,7 @@ def test_intervals_match_scipy_and_the_textbook():
 
 
 def test_stuck_settings_are_checked():
-    with pytest.raises(InputError, match="stuck_time: expected a time > 0 s"):
+    with pytest.raises(InputError, match=r"NavigationConfig\.stuck_time: input should be greater"):
         NavigationConfig(stuck_time=0.0)
     with pytest.raises(InputError, match="stuck_distance"):
         NavigationConfig(stuck_distance=math.nan)

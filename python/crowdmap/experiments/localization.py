@@ -16,10 +16,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap._config import Positive, Share, settings
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
@@ -41,19 +43,19 @@ PAPER_MSE = {
 }
 
 
-@dataclass(frozen=True)
+@settings
 class LocalizationConfig:
     """Settings (seconds, metres, radians); ``flow_score`` and ``flow_floor`` configure the
     `FlowMatchingModel` (None: the score's default floor; ``"paper"`` with floor 0 is the
     naive product of the paper's q),
     ``filter`` every particle filter and ``fusion`` the fused one."""
 
-    duration: float = 300.0
-    mapping_duration: float = MAPPING_DURATION
+    duration: Positive = 300.0
+    mapping_duration: Positive = MAPPING_DURATION
     filter: FilterConfig = field(default_factory=FilterConfig)
     fusion: Fusion = field(default_factory=Fusion)
-    flow_score: str = "mixture"
-    flow_floor: float | None = None
+    flow_score: Literal["mixture", "calibrated", "paper"] = "mixture"
+    flow_floor: Share | None = None
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
 

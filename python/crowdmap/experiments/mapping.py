@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap._config import Finite, NonNegativeCount, Positive, settings
 from crowdmap._validation import positive
 from crowdmap.baseline_maps import uninformed_map
 from crowdmap.errors import InputError
@@ -38,7 +39,7 @@ from crowdmap.sim.patrol import Patrol
 from crowdmap.sim.scene import Scene
 
 
-@dataclass(frozen=True)
+@settings
 class MappingConfig:
     """Settings of the mapping experiment (durations in seconds, lengths in metres).
 
@@ -46,14 +47,14 @@ class MappingConfig:
     drives the scene's ``robot.patrol``.
     """
 
-    mapping_duration: float = MAPPING_DURATION
-    testing_window: float = 60.0
-    testing_windows: int = 2
-    eval_every: float = 10.0
-    resolution: float = 1.0
-    patrol_speed: float = 0.6
+    mapping_duration: Positive = MAPPING_DURATION
+    testing_window: Positive = 60.0
+    testing_windows: NonNegativeCount = 2
+    eval_every: Positive = 10.0
+    resolution: Positive = 1.0
+    patrol_speed: Positive = 0.6
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-    route: tuple[tuple[float, float], ...] | None = None
+    route: tuple[tuple[Finite, Finite], ...] | None = None
 
 
 @dataclass

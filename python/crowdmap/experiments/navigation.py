@@ -40,6 +40,15 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from crowdmap._config import (
+    Flag,
+    NonNegative,
+    Positive,
+    PositiveOrInf,
+    PositiveShare,
+    Share,
+    settings,
+)
 from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
@@ -92,7 +101,7 @@ PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
 }
 
 
-@dataclass(frozen=True)
+@settings
 class LostRobot:
     """What the robot does when its localizer is unsure where it is.
 
@@ -115,29 +124,21 @@ class LostRobot:
         Longest stop, s.
     """
 
-    slow_std: float = 0.5
-    stop_std: float = 1.0
-    slow_speed: float = 0.5
-    update_period: float = 0.5
-    max_wait: float = 10.0
+    slow_std: PositiveOrInf = 0.5
+    stop_std: PositiveOrInf = 1.0
+    slow_speed: PositiveShare = 0.5
+    update_period: Positive = 0.5
+    max_wait: Positive = 10.0
 
     def __post_init__(self) -> None:
-        if not (self.slow_std > 0 and self.stop_std >= self.slow_std):
+        if not self.stop_std >= self.slow_std:
             raise InputError(
                 f"lost.slow_std, lost.stop_std: expected 0 < slow_std <= stop_std (m), "
                 f"got {self.slow_std!r}, {self.stop_std!r}"
             )
-        if not (math.isfinite(self.slow_speed) and 0 < self.slow_speed <= 1):
-            raise InputError(
-                f"lost.slow_speed: expected a share in (0, 1], got {self.slow_speed!r}"
-            )
-        for name in ("update_period", "max_wait"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"lost.{name}: expected a time > 0 s, got {v!r}")
 
 
-@dataclass(frozen=True)
+@settings
 class NavigationConfig:
     """Settings (seconds, metres).
 
@@ -174,31 +175,25 @@ class NavigationConfig:
         Physics and sensors.
     """
 
-    resolution: float = 0.5
-    inflation_margin: float = 0.3
+    resolution: Positive = 0.5
+    inflation_margin: NonNegative = 0.3
     cost: CostParams = field(default_factory=CostParams)
-    flow_only: bool = False
-    replan_period: float = 1.0
-    live_window: float = 3.0
-    replan_margin: float = 0.1
+    flow_only: Flag = False
+    replan_period: Positive = 1.0
+    live_window: Positive = 3.0
+    replan_margin: Share = 0.1
     lost: LostRobot = field(default_factory=LostRobot)
-    stuck_time: float = 30.0
-    stuck_distance: float = 0.5
-    lookahead: float = 1.0
-    goal_tolerance: float = 0.5
-    timeout_per_metre: float = 4.0
-    min_timeout: float = 60.0
-    mapping_duration: float = MAPPING_DURATION
+    stuck_time: PositiveOrInf = 30.0
+    stuck_distance: Positive = 0.5
+    lookahead: Positive = 1.0
+    goal_tolerance: Positive = 0.5
+    timeout_per_metre: Positive = 4.0
+    min_timeout: Positive = 60.0
+    mapping_duration: Positive = MAPPING_DURATION
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
     def __post_init__(self) -> None:
-        if not (self.stuck_time > 0):  # inf turns the check off; NaN is refused
-            raise InputError(f"stuck_time: expected a time > 0 s (or inf), got {self.stuck_time!r}")
-        if not (math.isfinite(self.stuck_distance) and self.stuck_distance > 0):
-            raise InputError(
-                f"stuck_distance: expected a distance > 0 m, got {self.stuck_distance!r}"
-            )
         if self.lost.max_wait >= self.stuck_time:
             raise InputError(
                 f"lost.max_wait: a stop to relocalize ({self.lost.max_wait:g} s) must be "

@@ -12,10 +12,12 @@ from its true motion with wheel-odometry noise. CrowdLocalizer (a `ParticleFilte
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap._config import Finite, Positive, Share, settings
 from crowdmap.errors import InputError
 from crowdmap.experiments.drive import Drive
 from crowdmap.flowmap import FlowMap
@@ -29,17 +31,17 @@ from crowdmap.sim.sensors import OdometryNoise, WheelOdometry
 from crowdmap.tracks import Tracks
 
 
-@dataclass(frozen=True)
+@settings
 class ReplayConfig:
     """Settings of a replay (metres, seconds, radians)."""
 
-    perception_range: float = 5.0
+    perception_range: Positive = 5.0
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
     filter: FilterConfig = field(default_factory=FilterConfig)
-    score: str = "mixture"
-    floor: float | None = None
-    empty: float = 0.0
-    min_duration: float = 20.0
+    score: Literal["mixture", "calibrated", "paper"] = "mixture"
+    floor: Share | None = None
+    empty: Finite = 0.0
+    min_duration: Positive = 20.0
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from crowdmap import __version__
+from crowdmap._config import NonNegativeCount, Positive, settings
 from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.localization import METHODS, LocalizationConfig, run_localization
@@ -48,7 +49,7 @@ RESULT_PACKAGES = ("numpy", "scipy", "shapely", "navground")
 TASK_MAP = "tasks"
 
 
-@dataclass(frozen=True)
+@settings
 class ReproduceConfig:
     """Everything that determines the results (hashed and stored with them).
 
@@ -74,12 +75,12 @@ class ReproduceConfig:
     """
 
     scenes: tuple[str, ...] = ("fountain", "canteen", "conference")
-    seed: int = 0
-    mapping_duration: float = MAPPING_DURATION
-    testing_windows: int = 2
-    localization_seeds: int = 10
-    localization_duration: float = 300.0
-    navigation_runs: int = 50
+    seed: NonNegativeCount = 0
+    mapping_duration: Positive = MAPPING_DURATION
+    testing_windows: NonNegativeCount = 2
+    localization_seeds: NonNegativeCount = 10
+    localization_duration: Positive = 300.0
+    navigation_runs: NonNegativeCount = 50
     localizers: tuple[str, ...] = NAV_LOCALIZERS
     planners: tuple[str, ...] = PLANNERS
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
@@ -104,12 +105,6 @@ class ReproduceConfig:
             values = getattr(self, name)
             if len(set(values)) != len(values):
                 raise InputError(f"{name}: expected distinct names, got {list(values)}")
-        for name in ("localization_seeds", "navigation_runs", "testing_windows"):
-            if getattr(self, name) < 0:
-                raise InputError(f"{name}: expected an integer >= 0, got {getattr(self, name)}")
-        for name in ("mapping_duration", "localization_duration"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"{name}: expected a duration > 0 s, got {getattr(self, name)}")
         object.__setattr__(
             self, "navigation", replace(self.navigation, mapping_duration=self.mapping_duration)
         )

@@ -27,13 +27,12 @@ the next one.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap._config import Count, Flag, NonNegative, Share, settings
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
 from crowdmap.geometry import robot_to_world, world_to_robot, wrap_angle
@@ -46,7 +45,7 @@ from crowdmap.observations import robot_to_world_observations, world_to_robot_ob
 METHODS = ("odometry", "amcl", "crowd", "fused")
 
 
-@dataclass(frozen=True)
+@settings
 class FilterConfig:
     """The particle filter settings every particle localizer shares.
 
@@ -77,25 +76,17 @@ class FilterConfig:
         dropped (`ParticleLocalizer.n_dropped_movements`).
     """
 
-    n_particles: int = 500
-    alpha: tuple[float, float, float, float] = (0.002, 0.002, 0.002, 0.002)
-    update_min_d: float = 0.25
-    update_min_a: float = 0.2
-    init_std: tuple[float, float, float] = (0.3, 0.3, 0.1)
-    resample_threshold: float = 0.5
-    recovery: tuple[float, float] = (0.0, 0.0)
-    max_buffer: int = 500
-
-    def __post_init__(self) -> None:
-        if len(self.init_std) != 3 or any(not (math.isfinite(v) and v >= 0) for v in self.init_std):
-            raise InputError(f"init_std: expected three spreads >= 0, got {self.init_std!r}")
-        if len(self.recovery) != 2:
-            raise InputError(f"recovery: expected (slow, fast) rates, got {self.recovery!r}")
-        if int(self.max_buffer) != self.max_buffer or self.max_buffer < 1:
-            raise InputError(f"max_buffer: expected an integer >= 1, got {self.max_buffer!r}")
+    n_particles: Count = 500
+    alpha: tuple[NonNegative, NonNegative, NonNegative, NonNegative] = (0.002, 0.002, 0.002, 0.002)
+    update_min_d: NonNegative = 0.25
+    update_min_a: NonNegative = 0.2
+    init_std: tuple[NonNegative, NonNegative, NonNegative] = (0.3, 0.3, 0.1)
+    resample_threshold: Share = 0.5
+    recovery: tuple[Share, Share] = (0.0, 0.0)
+    max_buffer: Count = 500
 
 
-@dataclass(frozen=True)
+@settings
 class Fusion:
     """How the fused filter weighs its two models' log-likelihoods.
 
@@ -129,14 +120,8 @@ class Fusion:
         cell (see above).
     """
 
-    min_ess: float = 0.5
-    cell_gate: bool = True
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.min_ess) and 0.0 <= self.min_ess <= 1.0):
-            raise InputError(f"fusion.min_ess: expected a share in [0, 1], got {self.min_ess!r}")
-        if not isinstance(self.cell_gate, bool):
-            raise InputError(f"fusion.cell_gate: expected True or False, got {self.cell_gate!r}")
+    min_ess: Share = 0.5
+    cell_gate: Flag = True
 
     def cell_weight(self, covariance: NDArray[np.float64], resolution: float) -> float:
         """The flow term's factor for particles of `covariance` (3, 3) on a flow map of

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from crowdmap._config import NonNegative, NonNegativeOrInf, Positive, PositiveShare, settings
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
@@ -63,7 +64,7 @@ OFFSETS = np.array(
 HEURISTICS = ("admissible", "paper")
 
 
-@dataclass(frozen=True)
+@settings
 class CostParams:
     """Weights of the move cost (see the module docstring).
 
@@ -84,25 +85,14 @@ class CostParams:
         length).
     """
 
-    w_rc: float = 1.0
-    w_lc: float = 0.5
-    c_min: float = 0.2
-    unobserved_penalty: float = 1.0
-    live_prior: float = 5.0
+    w_rc: NonNegative = 1.0
+    w_lc: NonNegative = 0.5
+    c_min: PositiveShare = 0.2
+    unobserved_penalty: NonNegativeOrInf = 1.0
+    live_prior: Positive = 5.0
     heuristic: str = "admissible"
 
     def __post_init__(self) -> None:
-        for name in ("w_rc", "w_lc"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"{name}: expected a finite number >= 0, got {v!r}")
-        if not (np.isfinite(self.c_min) and 0 < self.c_min <= 1):
-            raise InputError(f"c_min: expected a number in (0, 1], got {self.c_min!r}")
-        penalty = self.unobserved_penalty
-        if np.isnan(penalty) or penalty < 0:
-            raise InputError(f"unobserved_penalty: expected a number >= 0 or inf, got {penalty!r}")
-        if not (np.isfinite(self.live_prior) and self.live_prior > 0):
-            raise InputError(f"live_prior: expected a number > 0, got {self.live_prior!r}")
         if self.heuristic not in HEURISTICS:
             raise InputError(f"heuristic: expected 'admissible' or 'paper', got {self.heuristic!r}")
 

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap._config import Flag, NonNegative, Positive, Share, settings
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
 from crowdmap.geometry import robot_to_world
@@ -26,7 +27,7 @@ from crowdmap.sim.scene import Scene
 from crowdmap.sim.sensors import OdometryNoise, PedestrianTracker, WheelOdometry
 
 
-@dataclass(frozen=True)
+@settings
 class SensorConfig:
     """The robot's sensors (see `crowdmap.sim.sensors`).
 
@@ -47,15 +48,15 @@ class SensorConfig:
         ``EngineConfig.wheel_axis``.
     """
 
-    perception_range: float = 5.0
-    occlude_static: bool = True
-    occlude_people: bool = True
-    position_noise: float = 0.05
-    detection_probability: float = 0.95
+    perception_range: Positive = 5.0
+    occlude_static: Flag = True
+    occlude_people: Flag = True
+    position_noise: NonNegative = 0.05
+    detection_probability: Share = 0.95
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
 
 
-@dataclass(frozen=True)
+@settings
 class EpisodeConfig:
     """Everything about an episode except the scene and the seed."""
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import field
 from itertools import pairwise
 
 import navground.core as core
@@ -37,6 +37,7 @@ import navground.sim as ngsim
 import numpy as np
 from numpy.typing import NDArray
 
+from crowdmap._config import Count, Flag, NonNegative, Positive, PositiveOrInf, settings
 from crowdmap.errors import InputError
 from crowdmap.geometry import wrap_angle
 from crowdmap.sim.scene import Scene
@@ -80,7 +81,7 @@ def _behavior(agent: ngsim.Agent) -> core.Behavior:
     return behavior
 
 
-@dataclass(frozen=True)
+@settings
 class RobotControl:
     """The robot's reactive layer: a navground behaviour on a differential drive.
 
@@ -125,28 +126,18 @@ class RobotControl:
     """
 
     behavior: str = "orca"
-    effective_center: bool = False
-    max_angular_speed: float = 2.5
-    max_acceleration: float = 2.5
-    max_angular_acceleration: float = 3.2
-    horizon: float = 2.5
-    safety_margin: float = 0.05
+    effective_center: Flag = False
+    max_angular_speed: PositiveOrInf = 2.5
+    max_acceleration: PositiveOrInf = 2.5
+    max_angular_acceleration: PositiveOrInf = 3.2
+    horizon: Positive = 2.5
+    safety_margin: NonNegative = 0.05
 
     def __post_init__(self) -> None:
         if self.behavior not in ROBOT_BEHAVIORS:
             raise InputError(
                 f"robot behavior: expected one of {', '.join(ROBOT_BEHAVIORS)}, "
                 f"got {self.behavior!r}"
-            )
-        for name in ("max_angular_speed", "max_acceleration", "max_angular_acceleration"):
-            value = getattr(self, name)
-            if not (value > 0):  # inf allowed, NaN refused
-                raise InputError(f"robot {name}: expected a limit > 0 (or inf), got {value!r}")
-        if not (math.isfinite(self.horizon) and self.horizon > 0):
-            raise InputError(f"robot horizon: expected a time > 0 s, got {self.horizon!r}")
-        if not (math.isfinite(self.safety_margin) and self.safety_margin >= 0):
-            raise InputError(
-                f"robot safety_margin: expected a distance >= 0 m, got {self.safety_margin!r}"
             )
 
     def behavior_for(self, max_speed: float, sensing_range: float) -> core.Behavior:
@@ -164,7 +155,7 @@ class RobotControl:
         return rb
 
 
-@dataclass(frozen=True)
+@settings
 class EngineConfig:
     """Physics settings.
 
@@ -193,16 +184,16 @@ class EngineConfig:
         Lidar beams over 360 degrees, maximum range (m) and range noise std (m).
     """
 
-    dt: float = 0.1
-    pedestrian_sensing_range: float = 3.0
-    robot_sensing_range: float = 5.0
-    horizon: float = 5.0
-    safety_margin: float = 0.05
+    dt: Positive = 0.1
+    pedestrian_sensing_range: Positive = 3.0
+    robot_sensing_range: Positive = 5.0
+    horizon: Positive = 5.0
+    safety_margin: NonNegative = 0.05
     robot: RobotControl = field(default_factory=RobotControl)
-    wheel_axis: float = 0.23
-    lidar_beams: int = 360
-    lidar_range: float = 10.0
-    lidar_noise: float = 0.02
+    wheel_axis: Positive = 0.23
+    lidar_beams: Count = 360
+    lidar_range: Positive = 10.0
+    lidar_noise: NonNegative = 0.02
 
 
 class Engine:

@@ -21,11 +21,11 @@ The simulator's lidar has its own noise model; no lidar noise lives here.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap._config import settings
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.geometry import world_to_robot
@@ -343,7 +343,7 @@ def _std_fraction(value: float, name: str) -> float:
     return v
 
 
-@dataclass(frozen=True)
+@settings
 class OdometryNoise:
     """Error magnitudes of `WheelOdometry` (plain floats, JSON-serialisable).
 
