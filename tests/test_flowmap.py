@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _maps import MAP_LAYERS
 from crowdmap import CrowdMapper, FlowMap, Grid, InputError, observations_from_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.flowmap import FORMAT_VERSION
@@ -68,16 +69,7 @@ def make_map(
 
 def assert_maps_equal(a: FlowMap, b: FlowMap) -> None:
     assert a.grid == b.grid
-    for name in (
-        "mode_angle",
-        "mode_speed",
-        "mode_weight",
-        "mode_count",
-        "cell_count",
-        "mode_kappa",
-        "mode_speed_std",
-        "coverage",
-    ):
+    for name in MAP_LAYERS:
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == y.dtype, name
         assert x.shape == y.shape, name

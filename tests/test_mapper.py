@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import crowdmap.mapper as mapper_module
 import numpy as np
 import pytest
+from _maps import MAP_LAYERS
 from crowdmap import CrowdMapper, FlowMap, InputError, observations_from_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.geometry import angle_difference, wrap_angle
@@ -713,17 +714,6 @@ def test_forgetting_weighs_an_observation_one_half_life_old_by_half(n: int, cap:
 
 
 # ---------------------------------------------------------------- the per-cell store
-
-MAP_LAYERS = (
-    "mode_angle",
-    "mode_speed",
-    "mode_weight",
-    "mode_count",
-    "cell_count",
-    "mode_kappa",
-    "mode_speed_std",
-    "coverage",
-)
 
 
 def clustered_obs(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
