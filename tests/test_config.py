@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import inspect
 import math
+import pkgutil
 
+import crowdmap
 import pytest
 from crowdmap.errors import InputError
 from crowdmap.experiments.localization import LocalizationConfig
@@ -61,8 +65,21 @@ def test_a_bad_field_is_refused_naming_class_and_field(cls, name, value, says) -
         dataclasses.replace(cls(), **{name: value})
 
 
+def _settings_classes() -> set[type]:
+    """Every class of the package declared with `crowdmap._config.settings`."""
+    found = set()
+    for info in pkgutil.walk_packages(crowdmap.__path__, "crowdmap."):
+        module = importlib.import_module(info.name)
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            ours = cls.__module__ == module.__name__
+            if ours and dataclasses.is_dataclass(cls) and hasattr(cls, "__pydantic_validator__"):
+                found.add(cls)
+    return found
+
+
 def test_every_settings_class_is_covered_and_keeps_its_defaults() -> None:
-    classes = {cls for cls, *_ in BAD} | {EpisodeConfig}
+    classes = {cls for cls, *_ in BAD} | {EpisodeConfig}  # EpisodeConfig holds only configs
+    assert _settings_classes() == classes  # a new settings class needs a row in BAD
     for cls in classes:
         default = cls()
         assert dataclasses.replace(default) == default  # the defaults are valid
