@@ -263,6 +263,12 @@ def test_bad_start_and_goal() -> None:
     lost = make_planner("astar-shortest", cm, snap=True).plan((9, 1), (1, 1))  # off the map
     assert lost.found and "off the map" in lost.snapped[0]
     assert tuple(lost.cells[0]) == (2, 9) and lost.xy[0, 0] < 5.0  # on the map's edge
+    edge = occupied.copy()
+    edge[0:10, 20:30] = True  # a block on the map's edge, y 0-1 m, x 2-3 m
+    cm_edge = Costmap.build(Grid((0, 0), 0.5, (10, 10)), (occ_grid, edge))
+    off = make_planner("astar-shortest", cm_edge, snap=True).plan((2.5, -2.0), (1, 4))
+    assert off.found and off.snapped[0].startswith("start (2.5, -2) is off the map")
+    assert off.snapped[1].startswith("start snapped from (2.5, -2) to")  # the point given
     with pytest.raises(InputError, match="planner: expected one of"):
         make_planner("rrt", cm)
     with pytest.raises(InputError, match="c_min"):

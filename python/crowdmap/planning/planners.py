@@ -115,17 +115,17 @@ class GridPlanner(ABC):
         `xy` itself, or with ``snap=True`` the nearest point on the map, or the centre of
         the nearest free cell when its own is blocked."""
         p = np.asarray(xy, dtype=np.float64).reshape(2)
+        on_map = p
         if self.snap:
             # Off the map (a lost robot, say): start from the nearest cell on it.
             x0, y0, x1, y1 = self.costmap.grid.extent
             eps = 1e-6 * self.costmap.grid.resolution
-            inside = np.clip(p, [x0 + eps, y0 + eps], [x1 - eps, y1 - eps])
-            if not np.array_equal(inside, p):
+            on_map = np.clip(p, [x0 + eps, y0 + eps], [x1 - eps, y1 - eps])
+            if not np.array_equal(on_map, p):
                 notes.append(f"{name} ({p[0]:g}, {p[1]:g}) is off the map; planning from its edge")
-            p = inside
-        cell = self.costmap.cell_of(p, name)
+        cell = self.costmap.cell_of(on_map, name)
         if not self.costmap.blocked[cell]:
-            return cell, p
+            return cell, on_map
         if not self.snap:
             raise InputError(
                 f"{name}: ({p[0]:g}, {p[1]:g}) is blocked: inside an obstacle, within the "
