@@ -1,67 +1,97 @@
-"""Held-out flow matching of the elbow rules on real recordings, beside two baseline maps.
+"""Held-out flow matching of the mapper's rules on real recordings, beside two baseline maps.
 
-Run from the repository root (recordings default to ../shared/data/eth_ucy)::
+Run from the repository root (data default to ../shared/data)::
 
     python benchmarks/selection_rules.py [DATA_ROOT]
 
-For each recording (hotel, zara01, zara02) a map is built from the observations starting in
-the first 60 % of the recording and scored on those starting after it. Rows: every
-`CrowdMapper` selection rule, with continuous and 8-direction modes, and the baselines:
-all eight directions in every mapped cell ("uninformed") and each cell's most frequent of
-eight compass directions ("histogram"). Observations slower than the mapper's min_speed
-are excluded from building and scoring alike, for every row.
+Recordings: ETH/UCY hotel, zara01 and zara02 (a map is built from the observations starting
+in the first 60 % of the recording and scored on those starting after it) and every ATC
+hour with train and test tracks (built on the hour's train tracks, scored on its test
+tracks; 1 m cells centred on integer coordinates, as CLiFF-maps are). Rows: every
+`CrowdMapper` selection rule, the default rule with 8-direction modes, the default and the
+``"q"`` rule with spatial smoothing (``borrow_neighbours``), and the baselines: all eight
+directions in every mapped cell ("uninformed") and each cell's most frequent of eight
+compass directions ("histogram"), also smoothed the same way. Observations slower than
+the mapper's min_speed are excluded from building and scoring alike, for every row.
+Printed per map: q, q̂, coverage (share of the held-out movements in cells with modes),
+mean directions per matched movement and the held-out NLL (nats per (m/s rad)).
 """
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
+import numpy as np
 from crowdmap import CrowdMapper, observations_from_tracks
 from crowdmap.baseline_maps import histogram_map, uninformed_map
 from crowdmap.datasets import read_tracks
-from crowdmap.mapper import SELECTIONS
+from crowdmap.flowmap import FlowMap
+from crowdmap.mapper import SELECTIONS, borrow_from_neighbours
 from crowdmap.metrics import held_out_score
 
-SCENES = ("hotel", "zara01", "zara02")
+ETH_UCY = ("hotel", "zara01", "zara02")
 SPLIT = 0.6
+
+
+def recordings(root: Path) -> list[tuple[str, np.ndarray, np.ndarray, tuple[float, float]]]:
+    """(name, train observations, test observations, the mapper's grid origin) each."""
+    out = []
+    for scene in ETH_UCY:
+        tracks = read_tracks(root / "eth_ucy" / scene)
+        split = tracks.t.min() + SPLIT * tracks.duration
+        train = observations_from_tracks(tracks, until=split)
+        out.append((scene, train, observations_from_tracks(tracks, start=split), (0.0, 0.0)))
+    atc = root / "atc" / "tracks"
+    hours = sorted(
+        int(m.group(1))
+        for f in atc.glob("atc-1024-*_train.csv")
+        if (m := re.match(r"atc-1024-(\d+)_train", f.name))
+        and (atc / f"atc-1024-{m.group(1)}_test.csv").is_file()
+    )
+    for h in hours:
+        train = observations_from_tracks(read_tracks(atc / f"atc-1024-{h}_train.csv", "atc"))
+        test = observations_from_tracks(read_tracks(atc / f"atc-1024-{h}_test.csv", "atc"))
+        out.append((f"ATC {h}:00", train, test, (-0.5, -0.5)))
+    return out
 
 
 def main(root: Path) -> None:
     """Print one table row per map and recording."""
-    print(f"{'scene':8s} {'map':24s} {'q':>6s} {'q_hat':>6s} {'cover':>6s} {'dirs':>5s}")
-    for scene in SCENES:
-        tracks = read_tracks(root / scene)
-        split = tracks.t.min() + SPLIT * tracks.duration
-        train = observations_from_tracks(tracks, until=split)
-        test = observations_from_tracks(tracks, start=split)
-        default = CrowdMapper()
+    print(
+        f"{'recording':10s} {'map':28s} {'q':>6s} {'q_hat':>6s} {'cover':>6s} "
+        f"{'dirs':>5s} {'NLL':>6s}"
+    )
+    for name, train, test, origin in recordings(root):
+        default = CrowdMapper(origin=origin)
         fast_train = train[train[:, 2] / default.dt >= default.min_speed]
 
-        def score(flow_map, test=test, m=default):
-            return held_out_score(flow_map, test, min_speed=m.min_speed, dt=m.dt)
+        def build(train: np.ndarray = train, origin: tuple = origin, **options: object) -> FlowMap:
+            mapper = CrowdMapper(origin=origin, **options)  # type: ignore[arg-type]
+            return mapper.fit(train).flow_map()
 
-        rows = []
-        for selection in SELECTIONS:
-            for directions in ("continuous", "8"):
-                mapper = CrowdMapper(selection=selection, directions=directions)
-                flow_map = mapper.fit(train).flow_map()
-                rows.append((f"{selection}/{directions}", score(flow_map)))
-        reference = CrowdMapper().fit(train).flow_map()
-        rows.append(("uninformed (8 dirs)", score(uninformed_map(reference))))
+        rows: list[tuple[str, FlowMap]] = [
+            (selection, build(selection=selection)) for selection in SELECTIONS
+        ]
+        rows.append(("mean, 8 directions", build(directions="8")))
+        rows.append(("mean, smoothed", build(borrow_neighbours=True)))
+        rows.append(("q, smoothed", build(selection="q", borrow_neighbours=True)))
+        reference = rows[0][1]
+        rows.append(("uninformed (8 dirs)", uninformed_map(reference)))
         histogram = histogram_map(fast_train, reference)
-        rows.append(("histogram (1 dir)", score(histogram)))
-        for name, s in rows:
+        rows.append(("histogram (1 dir)", histogram))
+        rows.append(("histogram, smoothed", borrow_from_neighbours(histogram)))
+        for label, flow_map in rows:
+            s = held_out_score(flow_map, test, min_speed=default.min_speed, dt=default.dt)
+            nll = f"{s.nll:6.3f}" if np.isfinite(s.nll) else "     -"
             print(
-                f"{scene:8s} {name:24s} {s.q:6.3f} {s.q_hat:6.3f} {s.coverage:6.3f} "
-                f"{s.mean_directions:5.2f}"
+                f"{name:10s} {label:28s} {s.q:6.3f} {s.q_hat:6.3f} {s.coverage:6.3f} "
+                f"{s.mean_directions:5.2f} {nll}"
             )
-        print(
-            f"{scene:8s} ({len(fast_train)} training, {rows[0][1].n_observations} held-out "
-            "observations)"
-        )
+        print(f"{name:10s} ({len(fast_train)} training, {s.n_observations} held-out observations)")
 
 
 if __name__ == "__main__":
     here = Path(__file__).resolve().parents[1]
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else here.parent / "shared" / "data" / "eth_ucy")
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else here.parent / "shared" / "data")

@@ -119,6 +119,57 @@ def test_bic_selection_finds_the_corridor_lanes(corridor_obs):
     assert np.all(n[0, INNER] >= 1) and np.all(n[1, INNER] >= 2)
 
 
+def test_q_selection_keeps_a_second_direction_only_when_it_pays_on_held_out_q():
+    rng = np.random.default_rng(3)
+    noise = lambda n: rng.normal(0.0, 0.1, n)  # noqa: E731
+    # two equal opposite flows: one direction scores q ~ 0.5, two ~ 1 / 1.5
+    even = cell_obs(60, np.where(np.arange(60) % 2 == 0, 0.0, np.pi) + noise(60), seed=1)
+    # 90 % one way: one direction scores ~0.9, two still ~ 1 / 1.5
+    skewed = cell_obs(60, np.where(np.arange(60) % 10 == 0, np.pi, 0.0) + noise(60), seed=2)
+    skewed[:, 0] += 1.0  # the next cell
+    obs = np.vstack((even, skewed))
+    by_q = CrowdMapper(extent=(0, 0, 2, 1), selection="q").fit(obs).flow_map()
+    assert by_q.n_modes.tolist() == [[2, 1]]
+    assert angle_difference(by_q.mode_angle[0, 1, 0], 0.0) < 0.1
+    # the elbow rule keeps both directions of the skewed cell
+    assert CrowdMapper(extent=(0, 0, 2, 1)).fit(obs).flow_map().n_modes.tolist() == [[2, 2]]
+    # same map however the observations arrive
+    chunked = CrowdMapper(extent=(0, 0, 2, 1), selection="q")
+    for chunk in np.array_split(obs[rng.permutation(len(obs))], 5):
+        chunked.partial_fit(chunk)
+    whole = CrowdMapper(extent=(0, 0, 2, 1), selection="q").fit(obs[np.argsort(obs[:, 0])])
+    assert chunked.flow_map().n_modes.tolist() == whole.flow_map().n_modes.tolist()
+
+
+def test_borrowing_fills_empty_cells_from_their_busiest_neighbour():
+    from crowdmap.mapper import borrow_from_neighbours
+
+    obs = np.vstack(
+        (
+            cell_obs(30, 0.0, cell=(1, 1), seed=1),  # busy, east
+            cell_obs(10, np.pi / 2, cell=(3, 1), seed=2),  # quieter, north
+            cell_obs(2, np.pi, cell=(2, 1), seed=3),  # too few for modes of its own
+        )
+    )
+    plain = CrowdMapper(extent=(0, 0, 6, 3)).fit(obs).flow_map()
+    mapper = CrowdMapper(extent=(0, 0, 6, 3), borrow_neighbours=True)
+    smoothed = mapper.fit(obs).flow_map()
+    assert plain.n_modes[1].tolist() == [0, 1, 0, 1, 0, 0]
+    # (1, 2) sits between both and takes the busier cell's flow; its count stays its own
+    assert smoothed.n_modes[1].tolist() == [1, 1, 1, 1, 1, 0]
+    np.testing.assert_allclose(smoothed.mode_angle[1, [0, 2], 0], plain.mode_angle[1, 1, 0])
+    np.testing.assert_allclose(smoothed.mode_angle[1, 4, 0], plain.mode_angle[1, 3, 0])
+    np.testing.assert_array_equal(smoothed.cell_count, plain.cell_count)
+    assert smoothed.n_modes[:, 5].tolist() == [0, 0, 0]  # no neighbour with modes
+    assert smoothed.meta["crowdmap_mapper"]["borrow_neighbours"] is True
+    # the same smoothing on any map
+    again = borrow_from_neighbours(plain)
+    for name in MAP_LAYERS:
+        np.testing.assert_array_equal(getattr(again, name), getattr(smoothed, name), err_msg=name)
+    with pytest.raises(InputError, match=r"^borrow_neighbours:"):
+        CrowdMapper(borrow_neighbours="yes")  # type: ignore[arg-type]
+
+
 # ---------------------------------------------------------------- directions
 
 

@@ -32,7 +32,7 @@ Deviations from the paper, and why:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -48,12 +48,14 @@ from crowdmap.flowmap import (
     FlowMap,
     kappa_from_resultant,
 )
-from crowdmap.geometry import wrap_angle
+from crowdmap.geometry import angle_difference, wrap_angle
 from crowdmap.grid import Grid, cell_indices
 from crowdmap.tracks import Tracks
 
-#: Elbow rules `CrowdMapper` accepts for ``selection``.
-SELECTIONS = ("mean", "paper", "bic")
+#: Rules `CrowdMapper` accepts for ``selection`` (the elbow rules and cross-validated q).
+SELECTIONS = ("mean", "paper", "bic", "q")
+#: Folds of the per-cell cross-validation of ``selection="q"``.
+Q_FOLDS = 5
 #: Direction models `CrowdMapper` accepts for ``directions``.
 DIRECTIONS = ("continuous", "8")
 #: How `CrowdMapper` places a mode's direction (``mode_direction``).
@@ -77,6 +79,13 @@ class CrowdMapper:
         counted in `n_outside_` and not mapped. If None,
         the map covers whatever it is fed (cells are stored sparsely on a grid anchored at
         `origin`).
+    borrow_neighbours
+        Spatial smoothing: when the map is built, a cell without modes (fewer than
+        `min_observations` clustered samples, or none) takes the modes of its busiest
+        8-neighbour that has modes (the highest `cell_count`; the first of them in
+        row-major order on a tie), so sparse cells borrow from their surroundings rather
+        than stay empty. Its own `cell_count` and coverage are kept. Off by default: it
+        raises held-out q but not NLL everywhere (the README's real-crowd results).
     mode_direction
         ``"mean"`` (default): a mode's direction is that of its K-means centre, the mean
         velocity of its members; ``"median"``: the circular median of its members'
@@ -103,7 +112,13 @@ class CrowdMapper:
         within-cluster sum of squares per observation is below `wss_threshold`;
         ``"paper"`` applies the same test to the absolute sum (the paper's literal rule);
         ``"bic"`` minimises the Bayesian information criterion of an isotropic Gaussian
-        mixture (ignores `wss_threshold` and `min_wss_drop`).
+        mixture (ignores `wss_threshold` and `min_wss_drop`); ``"q"`` chooses K for what
+        the map is scored on: the K whose directions give the cell's own held-out
+        movements the highest mean q (`crowdmap.metrics.direction_match`, gamma = 0.5),
+        by `Q_FOLDS`-fold cross-validation within the cell's sample (each fold's K-means
+        is fitted on the other folds and scored with its centres' directions; ties go to
+        the smaller K; ignores `wss_threshold` and `min_wss_drop`). It clusters every cell
+        ``Q_FOLDS + 1`` times.
     wss_threshold
         Threshold of the elbow rule, (m/s)²; the paper's 0.5.
     min_wss_drop
@@ -170,6 +185,7 @@ class CrowdMapper:
         origin: tuple[float, float] = (0.0, 0.0),
         half_life: float | None = None,
         mode_direction: str = "mean",
+        borrow_neighbours: bool = False,
     ) -> None:
         self.resolution = positive(resolution, "resolution")
         self.grid = None if extent is None else Grid.from_extent(extent, self.resolution)
@@ -219,6 +235,11 @@ class CrowdMapper:
                 f"got {mode_direction!r}"
             )
         self.mode_direction = mode_direction
+        if not isinstance(borrow_neighbours, bool | np.bool_):
+            raise InputError(
+                f"borrow_neighbours: expected True or False, got {borrow_neighbours!r}"
+            )
+        self.borrow_neighbours = bool(borrow_neighbours)
         if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
             raise InputError(f"half_life: expected a time > 0 s or None, got {half_life!r}")
         self.half_life = None if half_life is None else float(half_life)
@@ -524,16 +545,21 @@ class CrowdMapper:
                     coverage[rr, cc] = seconds
         # Copies: the map returned must not change when the mapper is fed more. The
         # layers hold what FlowMap's checks ensure, so they are skipped (see `_Layers`).
+        modes: list[Any] = [layers.angle, layers.speed, layers.weight, layers.count]
+        modes += [layers.kappa, layers.speed_std]
+        if self.borrow_neighbours:
+            modes = _borrowed(modes, layers.cell_count)
+        angle, speed, weight, count, kappa, speed_std = (m.copy() for m in modes)
         return FlowMap._trusted(
             grid,
-            layers.angle.copy(),
-            layers.speed.copy(),
-            layers.weight.copy(),
-            layers.count.copy(),
+            angle,
+            speed,
+            weight,
+            count,
             layers.cell_count.copy(),
             self._meta(),
-            layers.kappa.copy(),
-            layers.speed_std.copy(),
+            kappa,
+            speed_std,
             coverage,
         )
 
@@ -596,17 +622,21 @@ class CrowdMapper:
         take = np.repeat(busy, np.diff(offsets))
         velocity = np.ascontiguousarray(velocity[take])
         offsets = np.concatenate(([0], np.cumsum(sizes)))
+        seeds = _cell_seeds(self.seed, keys)
+        by_q = self.selection == "q"
         _, centers, counts, mean_speed, chosen = _core.kmeans_cells(
             velocity,
             offsets,
-            _cell_seeds(self.seed, keys),
+            seeds,
             self.max_clusters,
             n_init=self.n_init,
             max_iter=self.max_iter,
-            selection=self.selection,
+            selection=None if by_q else self.selection,
             wss_threshold=self.wss_threshold,
             min_wss_drop=self.min_wss_drop,
         )
+        if by_q:
+            chosen = np.minimum(self._k_by_held_out_q(velocity, offsets, seeds), chosen)
         cells = np.arange(keys.shape[0])
         modes = _modes(
             centers[cells, chosen - 1],
@@ -623,6 +653,62 @@ class CrowdMapper:
         kappa, speed_std = _spreads(velocity, modes.labels, modes.angle)
         layers.write(keys[:, 0] - layers.row0, keys[:, 1] - layers.col0, modes, kappa, speed_std)
 
+    def _k_by_held_out_q(
+        self, velocity: _F64, offsets: NDArray[np.int64], seeds: NDArray[np.uint64]
+    ) -> NDArray[np.int64]:
+        """The K of ``selection="q"`` per cell (see the class docstring).
+
+        Parameters
+        ----------
+        velocity
+            Shape (N, 2), m/s: the cells' samples, cell c owning
+            ``velocity[offsets[c]:offsets[c + 1]]``.
+        offsets
+            Shape (C + 1,).
+        seeds
+            Shape (C,): the cells' seeds (each fold's K-means and fold assignment derive
+            from them).
+
+        Returns
+        -------
+        ndarray of int64, shape (C,)
+            In 1..max_clusters.
+        """
+        sizes = np.diff(offsets)
+        cell = np.repeat(np.arange(sizes.size), sizes)
+        # fold of each point: its rank in its cell's order of a seeded hash of its value
+        # (not of its place in the sample), modulo Q_FOLDS
+        bits = np.ascontiguousarray(velocity).view(np.uint64)
+        key = _splitmix64(np.repeat(seeds, sizes) ^ bits[:, 0] ^ _splitmix64(bits[:, 1]))
+        order = np.lexsort((key, cell))
+        rank = np.empty(cell.size, dtype=np.int64)
+        rank[order] = np.arange(cell.size) - np.repeat(offsets[:-1], sizes)
+        fold = rank % Q_FOLDS
+        k_max = self.max_clusters
+        total = np.zeros((sizes.size, k_max))  # held-out q summed per cell and K
+        direction = np.arctan2(velocity[:, 1], velocity[:, 0])
+        penalty = 1.0 + 0.5 * np.arange(k_max)  # q's 1 + (K - 1) gamma
+        for f in range(Q_FOLDS):
+            held = fold == f
+            train_sizes = np.bincount(cell[~held], minlength=sizes.size)
+            _, centers, _, _, _ = _core.kmeans_cells(
+                np.ascontiguousarray(velocity[~held]),
+                np.concatenate(([0], np.cumsum(train_sizes))),
+                _splitmix64(seeds ^ np.uint64(f + 1)),
+                k_max,
+                n_init=self.n_init,
+                max_iter=self.max_iter,
+                selection=None,
+            )
+            angles = np.arctan2(centers[..., 1], centers[..., 0])  # (C, K, K), NaN absent
+            diff = angle_difference(direction[held, None, None], angles[cell[held]])
+            theta_m = np.where(np.isnan(diff), np.inf, diff).min(axis=2)  # (H, K)
+            q = (np.pi - np.minimum(theta_m, np.pi)) / np.pi / penalty
+            q[np.isinf(theta_m)] = -np.inf  # K above the fold's training points
+            np.add.at(total, cell[held], q)
+        total[np.isnan(total)] = -np.inf
+        return (np.argmax(total, axis=1) + 1).astype(np.int64)
+
     def _meta(self) -> dict[str, Any]:
         return {
             "crowdmap_mapper": {
@@ -631,6 +717,7 @@ class CrowdMapper:
                 "origin": list(self.origin),
                 "half_life": self.half_life,
                 "mode_direction": self.mode_direction,
+                "borrow_neighbours": self.borrow_neighbours,
                 "max_clusters": self.max_clusters,
                 "selection": self.selection,
                 "wss_threshold": self.wss_threshold,
@@ -910,6 +997,64 @@ def _union(
         assert box is not None
         return box
     return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+def borrow_from_neighbours(flow_map: FlowMap) -> FlowMap:
+    """`flow_map` with every cell without modes given the modes of its busiest 8-neighbour
+    that has modes (the spatial smoothing of `CrowdMapper`'s ``borrow_neighbours``, for
+    any map, such as a baseline's).
+
+    Parameters
+    ----------
+    flow_map
+        Any map; its spreads (`FlowMap.mode_kappa`, `FlowMap.mode_speed_std`) are
+        borrowed with the modes when present.
+
+    Returns
+    -------
+    FlowMap
+        A new map on the same grid; cell counts, coverage and metadata unchanged.
+    """
+    fm = flow_map
+    shape = fm.mode_angle.shape
+    spreads = [
+        np.full(shape, np.nan) if a is None else a for a in (fm.mode_kappa, fm.mode_speed_std)
+    ]
+    layers = [fm.mode_angle, fm.mode_speed, fm.mode_weight, fm.mode_count, *spreads]
+    angle, speed, weight, count, kappa, speed_std = _borrowed(layers, fm.cell_count)
+    return replace(
+        fm,
+        mode_angle=angle,
+        mode_speed=speed,
+        mode_weight=weight,
+        mode_count=count,
+        mode_kappa=None if fm.mode_kappa is None else kappa,
+        mode_speed_std=None if fm.mode_speed_std is None else speed_std,
+    )
+
+
+def _borrowed(modes: list[Any], cell_count: NDArray[np.int64]) -> list[Any]:
+    """The mode layers (each (rows, cols, K)) with every cell without modes given those
+    of its busiest 8-neighbour with modes (see `CrowdMapper`'s ``borrow_neighbours``);
+    new arrays, the inputs are not changed."""
+    rows, cols = cell_count.shape
+    has = modes[3][..., 0] > 0  # count of the first mode: the cell has modes
+    best = np.full((rows, cols), -1, dtype=np.int64)
+    source = np.zeros((rows, cols, 2), dtype=np.int64)
+    r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    for dr, dc in ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)):
+        rr, cc = r + dr, c + dc
+        inside = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+        rr, cc = np.clip(rr, 0, rows - 1), np.clip(cc, 0, cols - 1)
+        count = np.where(inside & has[rr, cc] & ~has, cell_count[rr, cc], -1)
+        better = count > best
+        best[better] = count[better]
+        source[better] = np.stack((rr[better], cc[better]), axis=-1)
+    take = best >= 0
+    out = [m.copy() for m in modes]
+    for layer, original in zip(out, modes, strict=True):
+        layer[take] = original[source[take, 0], source[take, 1]]
+    return out
 
 
 def _splitmix64(x: NDArray[np.uint64] | np.uint64) -> NDArray[np.uint64]:

@@ -102,8 +102,9 @@ def map_command(
         Selection,
         typer.Option(
             "--selection",
-            help="Elbow rule: mean (per-observation WSS < threshold), paper (the paper's "
-            "absolute WSS), bic (information criterion).",
+            help="How K is chosen per cell: mean (per-observation WSS < threshold), paper "
+            "(the paper's absolute WSS), bic (information criterion), q (the highest "
+            "held-out q, by cross-validation within the cell).",
         ),
     ] = Selection["mean"],
     wss_threshold: Annotated[
@@ -129,6 +130,14 @@ def map_command(
             "(standing people have no direction).",
         ),
     ] = 0.2,
+    borrow_neighbours: Annotated[
+        bool,
+        typer.Option(
+            "--borrow-neighbours",
+            help="Spatial smoothing: a cell without modes takes those of its busiest "
+            "neighbour that has modes.",
+        ),
+    ] = False,
     until: Annotated[
         float | None,
         typer.Option(
@@ -175,6 +184,7 @@ def map_command(
         min_speed=min_speed,
         dt=dt,
         seed=seed,
+        borrow_neighbours=borrow_neighbours,
     )
     if data:
         all_tracks = _load_tracks(data, fmt.value, frame_rate)
