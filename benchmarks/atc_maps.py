@@ -10,7 +10,8 @@ hour up to H, and every map, with the online CLiFF-map published after hour H (w
 seen hours 9..H), scores the same held-out movements: the 1 s displacements of hour H's
 test tracks (x, y at the start; speed = distance / 1 s; direction). The maps fed every
 hour so far are also built with exponential forgetting (``--half-lives``, default 30 and
-60 minutes; each file's time is taken from the start of its hour). Movements slower
+60 minutes; each file's time is taken from the start of its hour), and as a time-of-day
+map (`crowdmap.periodic.PeriodicMapper`, 1 h bins) asked for hour H. Movements slower
 than 0.2 m/s are left out as crowdmap's mapper leaves them out (its density is that of
 moving people); the NLL of every movement, slow ones included, is printed too. Printed
 per map: mean NLL of the moving movements (nats per (m/s rad); outside a map's cells its
@@ -33,6 +34,7 @@ from crowdmap.cliff import CliffMap
 from crowdmap.datasets import read_tracks
 from crowdmap.flowmap import FlowMap
 from crowdmap.metrics import held_out_score
+from crowdmap.periodic import PeriodicMapper
 
 MIN_SPEED = 0.2  # m/s, the mapper's default
 
@@ -103,6 +105,16 @@ def main() -> None:
                 # each file's time starts at its first row, just after the hour began
                 mapper.partial_fit(obs_g, source=str(g), time=g * 3600.0 + t_g)
             maps[name] = mapper.flow_map()
+        if len(earlier) > 1:
+            # a time-of-day map (1 h bins) fed every hour so far, asked for hour H: with
+            # one day of data its bin holds hour H alone
+            periodic = PeriodicMapper(resolution=1.0, origin=(-0.5, -0.5), seed=0)
+            for g in earlier:
+                obs_g, t_g = observations_from_tracks(train[g], dt=1.0, return_time=True)
+                periodic.partial_fit(obs_g, source=str(g), time=g * 3600.0 + t_g)
+            maps[f"crowdmap, time of day, {earlier[0]}-{h}"] = periodic.flow_map(
+                h * 3600.0 + 1800.0
+            )
         cliff_path = args.root / f"cliff_online/atc_1024_{h}_{h + 1}.csv"
         cliff = CliffMap.read(cliff_path) if cliff_path.is_file() else None
         xy, speed, angle = obs[:, :2], obs[:, 2], obs[:, 3]
