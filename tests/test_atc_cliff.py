@@ -153,6 +153,7 @@ def test_held_out_nll_and_the_grid_origin() -> None:
         CrowdMapper(extent=(0, 0, 5, 5), origin=(0.5, 0.5))
 
 
+@pytest.mark.slow
 @needs_atc
 def test_map_and_evaluate_an_atc_hour_on_cliffs_grid(tmp_path: Path) -> None:
     out = tmp_path / "atc.npz"

@@ -78,6 +78,7 @@ def test_bad_options_and_missing_files_are_user_errors(tmp_path):
         assert "Traceback" not in result.stderr, args
 
 
+@pytest.mark.slow
 def test_experiment_localization_json_keys(tmp_path):
     res = crowdmap(
         "experiment",
@@ -104,6 +105,7 @@ def test_experiment_localization_json_keys(tmp_path):
         assert (tmp_path / name).exists()
 
 
+@pytest.mark.slow
 def test_version_and_short_help():
     import crowdmap as package
 
@@ -136,6 +138,7 @@ def test_the_localization_package_exports_its_building_blocks():
     assert ParticleFilter(10, (0.0,) * 4).n_particles == 10 and loc.estimate.pose.shape == (3,)
 
 
+@pytest.mark.slow
 def test_usage_errors_are_one_line_naming_the_option():
     for args, option in (
         (["map", "--max-clusters", "0"], "'--max-clusters'"),
@@ -155,6 +158,7 @@ def test_usage_errors_are_one_line_naming_the_option():
     assert res.returncode == 2 and "is a folder; expected a file name" in res.stderr
 
 
+@pytest.mark.slow
 def test_outputs_are_checked_before_any_work(tmp_path):
     """An output that cannot be written fails at once, naming its option, and leaves
     the other outputs alone (a run file is not replaced before its video fails)."""

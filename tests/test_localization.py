@@ -203,22 +203,21 @@ def test_global_localization_over_the_free_cells():
 
 
 def test_kidnapped_robot_is_found_again_and_kept_only_with_recovery():
-    locked = 0
-    for seed in (1, 2, 3, 4):
+    # A property, not a count: given time (125 updates after the kidnapping at update
+    # 35), the recovering filter finds the robot and keeps it on every seed, and the
+    # plain filter never does.
+    for seed in range(1, 9):
         pf = recovering(seed)
         pf.initialize([4.0, 4.0, 0.3], std=(0.3, 0.3, 0.1))
         injected: list[int] = []
-        errors = drive(pf, 90, kidnap_at=35, injected=injected)
+        errors = drive(pf, 160, kidnap_at=35, injected=injected)
         assert errors[34] < 0.3 and errors[35] > 5.0 and pf.n_injected > 0
         # found, and no longer injecting: it stays found
-        locked += max(errors[70:]) < 0.5 and injected[80] == injected[-1]
+        assert max(errors[140:]) < 0.5, seed
+        assert injected[145] == injected[-1], seed
         plain = ParticleFilter(1000, alpha=(0.05,) * 4, seed=seed)
         plain.initialize([4.0, 4.0, 0.3], std=(0.3, 0.3, 0.1))
         assert min(drive(plain, 70, kidnap_at=35)[36:]) > 2.0  # never finds it
-    # Measured: seeds 1, 3 and 4 lock again 15, 11 and 31 updates after the kidnapping
-    # and stay locked; seed 2 is still lost after 55; of seeds 1-20, 12 are locked by
-    # update 70.
-    assert locked >= 3
 
 
 def test_degenerate_likelihoods_never_give_nan():
@@ -400,6 +399,7 @@ def test_lidar_kernel_equals_the_numpy_formula():
         model.log_likelihood(poses, scan[:10])
 
 
+@pytest.mark.slow
 def test_short_localization_run_gives_finite_errors_and_crowd_beats_odometry():
     from crowdmap.experiments.localization import (
         METHODS,

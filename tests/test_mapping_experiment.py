@@ -63,6 +63,7 @@ def crowdmap(*args: str | Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_scene_commands(tmp_path):
     listing = crowdmap("scenes")
     assert listing.returncode == 0
@@ -74,6 +75,7 @@ def test_scene_commands(tmp_path):
     assert bad.returncode == 2 and "no such scene" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_simulate_and_mapping_commands(tmp_path):
     run = crowdmap(
         "simulate",

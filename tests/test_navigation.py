@@ -177,6 +177,7 @@ def test_wilson_interval() -> None:
     assert wilson_interval(0, 10)[0] == 0.0
 
 
+@pytest.mark.slow
 def test_plan_and_navigation_commands(tmp_path) -> None:
     scene_file = tmp_path / "empty.yaml"
     scene_file.write_text(EMPTY)

@@ -58,6 +58,7 @@ segment = st.tuples(coordinate, coordinate, coordinate, coordinate).filter(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(
     walls=st.lists(segment, min_size=1, max_size=4),
@@ -95,6 +96,7 @@ def test_a_wall_on_a_grid_line_is_kept():
     assert occupied[19].all() and occupied.sum() == 40
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", builtin_scenes())
 def test_builtin_scenes_have_every_wall_in_the_static_map(name):
     scene = load_scene(name)

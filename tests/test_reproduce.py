@@ -69,6 +69,7 @@ def test_sweep_records_every_episode_and_the_failure(reference: Path) -> None:
     assert "no/such/recording" in (failed[next(iter(failed))][2] or "")
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_gives_the_same_results(reference: Path, tmp_path: Path) -> None:
     out = tmp_path / "killed"
     script = (
@@ -104,6 +105,7 @@ def test_resume_after_sigkill_gives_the_same_results(reference: Path, tmp_path: 
     assert _records(db) == _records(reference / "results.sqlite")
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_identical_results(reference: Path, tmp_path: Path) -> None:
     pytest.importorskip("ray")
     run_sweep(TINY, tmp_path, "ray", workers=2).close()
@@ -173,6 +175,7 @@ def test_failed_episodes_are_retried_on_resume(reference: Path, tmp_path: Path) 
     assert _records(tmp_path / "results.sqlite") == _records(reference / "results.sqlite")
 
 
+@pytest.mark.slow
 def test_bad_runner_arguments(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(InputError, match="--backend: expected one of local, ray"):
         run_sweep(TINY, tmp_path, "dask")

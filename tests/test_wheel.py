@@ -29,6 +29,7 @@ def _run(args: list[str], env: dict[str, str] | None = None, cwd: Path | None = 
     return res.stdout
 
 
+@pytest.mark.slow
 def test_the_abi3_wheel_installs_and_runs_without_cargo(tmp_path: Path) -> None:
     if shutil.which("maturin") is None or shutil.which("cargo") is None:
         pytest.skip("building the wheel needs maturin and cargo (pip install -e '.[dev]')")
