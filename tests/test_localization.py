@@ -72,6 +72,58 @@ def test_flow_weights_on_a_hand_made_cell():
     assert model.log_likelihood(poses, np.empty((0, 4))).tolist() == [0.0, 0.0, 0.0]
 
 
+@pytest.mark.parametrize("score", ["calibrated", "paper"])
+def test_direction_kernel_equals_the_numpy_formula_across_cells(score: str):
+    """The Rust kernel of the calibrated and paper scores against the module docstring's
+    formula in numpy (through `crowdmap.metrics.direction_match`, another code path), on
+    a random 12 x 9 map of 0.5 m cells with 0 to 4 directions each and random poses, on
+    and off the map."""
+    from crowdmap.localization.flow_model import _LOG_TINY
+    from crowdmap.metrics import direction_match
+
+    rng = np.random.default_rng(7)
+    rows, cols, k = 9, 12, 4
+    n = rng.integers(0, k + 1, (rows, cols))
+    angle = np.where(
+        np.arange(k) < n[..., None], rng.uniform(-np.pi, np.pi, (rows, cols, k)), np.nan
+    )
+    has = ~np.isnan(angle)
+    fm = FlowMap(
+        Grid((-1.0, 2.0), 0.5, (rows, cols)),
+        angle,
+        np.where(has, 1.0, np.nan),
+        np.where(has, 1.0 / np.maximum(n, 1)[..., None], np.nan),
+        has.astype(np.int64) * 5,
+        n * 5,
+    )
+    model = FlowMatchingModel(fm, score=score, floor=0.15, empty=0.1)
+    poses = np.column_stack(
+        (rng.uniform(-3, 7, 400), rng.uniform(0, 9, 400), rng.uniform(-np.pi, np.pi, 400))
+    )
+    obs = np.column_stack(
+        (rng.normal(0, 2, (25, 2)), rng.uniform(0, 2, 25), rng.uniform(-np.pi, np.pi, 25))
+    )
+    got = model.log_likelihood(poses, obs)
+    # the reference: each observation placed by each pose, scored against its cell
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    x = poses[:, 0:1] + c * obs[None, :, 0] - s * obs[None, :, 1]
+    y = poses[:, 1:2] + s * obs[None, :, 0] + c * obs[None, :, 1]
+    phi = (obs[None, :, 3] + poses[:, 2:3]).ravel()
+    r, cc, inside = fm.grid.cell_of(np.column_stack((x.ravel(), y.ravel())))
+    directions = np.where(inside[:, None], angle[r, cc], np.nan)
+    q_hat, q, m = direction_match(np.angle(np.exp(1j * phi)), directions, gamma=0.5)
+    if score == "paper":
+        value = q
+    else:
+        norm = expected_q_hat(angle)[r, cc]
+        value = np.where(m > 0, q_hat / np.where(m > 0, norm, 1.0), 0.0)
+    value = np.where(m > 0, value, 0.1)  # empty cells and off the map: `empty`
+    like = np.maximum(0.15 + 0.85 * value, np.exp(_LOG_TINY))
+    expected = np.log(like).reshape(x.shape).sum(axis=1)
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
+    assert np.any(~inside) and np.any(m == 0) and np.any(m == k)  # every case was scored
+
+
 def test_flow_model_arguments():
     fm = one_cell_map([0.0])
     for kwargs, name in [
