@@ -128,7 +128,10 @@ def kappa_from_resultant(r_bar: ArrayLike, n: ArrayLike | None = None) -> NDArra
                 (m - 1) ** 3 * kappa / (m**3 + m),
             )
             kappa = np.where(m < 15, small, kappa)
-    return np.clip(np.nan_to_num(kappa, nan=KAPPA_MAX, posinf=KAPPA_MAX), 0.0, KAPPA_MAX)
+    out: NDArray[np.float64] = np.clip(
+        np.nan_to_num(kappa, nan=KAPPA_MAX, posinf=KAPPA_MAX), 0.0, KAPPA_MAX
+    )
+    return out
 
 
 #: `DEFAULT_DIRECTION_STD` as a concentration: wrapped-normal std sigma has mean resultant
@@ -170,7 +173,8 @@ def von_mises_logpdf(angle: ArrayLike, mu: ArrayLike, kappa: ArrayLike) -> NDArr
     """Log density of a von Mises distribution, per rad (broadcastable arrays)."""
     angle, mu, kappa = (np.asarray(a, dtype=np.float64) for a in (angle, mu, kappa))
     # log I0(kappa) = log(i0e(kappa)) + kappa, without overflow
-    return kappa * (np.cos(angle - mu) - 1) - np.log(2 * np.pi * i0e(kappa))
+    out: NDArray[np.float64] = kappa * (np.cos(angle - mu) - 1) - np.log(2 * np.pi * i0e(kappa))
+    return out
 
 
 def _filled(values: NDArray[np.float64] | None) -> NDArray[np.float64]:
@@ -308,7 +312,8 @@ class FlowMap:
     @property
     def n_modes(self) -> NDArray[np.int64]:
         """Number of modes per cell, shape (rows, cols)."""
-        return np.sum(~np.isnan(self.mode_angle), axis=2).astype(np.int64)
+        n: NDArray[np.int64] = np.sum(~np.isnan(self.mode_angle), axis=2).astype(np.int64)
+        return n
 
     def modes_at(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Mode directions and weights of the cells containing world points.
@@ -366,7 +371,8 @@ class FlowMap:
             Natural log, per (m/s rad); -inf for negative speeds.
         """
         mean, std = self.reference_speed()
-        return truncated_normal_logpdf(speed, mean, std) - np.log(2 * np.pi)
+        out: NDArray[np.float64] = truncated_normal_logpdf(speed, mean, std) - np.log(2 * np.pi)
+        return out
 
     def log_density(self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike) -> NDArray[np.float64]:
         """Log density of movements' (speed, direction) given the cell they start in.

@@ -343,7 +343,8 @@ class CrowdMapper:
         the sample's uniform priority (smaller is kept first, newer is smaller)."""
         assert self.half_life is not None
         u = (priority.astype(np.float64) + 0.5) / 2.0**64
-        return np.log(-np.log(u)) - time * (np.log(2.0) / self.half_life)
+        keys: _F64 = np.log(-np.log(u)) - time * (np.log(2.0) / self.half_life)
+        return keys
 
     def _kept(
         self,
@@ -707,7 +708,8 @@ class CrowdMapper:
             q[np.isinf(theta_m)] = -np.inf  # K above the fold's training points
             np.add.at(total, cell[held], q)
         total[np.isnan(total)] = -np.inf
-        return (np.argmax(total, axis=1) + 1).astype(np.int64)
+        best: NDArray[np.int64] = (np.argmax(total, axis=1) + 1).astype(np.int64)
+        return best
 
     def _meta(self) -> dict[str, Any]:
         return {

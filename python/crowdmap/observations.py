@@ -154,7 +154,8 @@ def local_view(
     if frame == "robot":
         out[:, :2] = world_to_robot(out[:, :2], p)
         out[:, 3] = wrap_angle(out[:, 3] - p[2])
-    return out
+    seen_obs: NDArray[np.float64] = out
+    return seen_obs
 
 
 def robot_to_world_observations(observations: ArrayLike, poses: ArrayLike) -> NDArray[np.float64]:
@@ -251,7 +252,10 @@ class LocalObservations:
     def reset(self) -> None:
         """Forget every open window (for a new episode or recording)."""
         # id -> (window start time, start xy robot frame, start odom pose, last t, last xy odom)
-        self._open: dict[int, tuple[float, NDArray, NDArray, float, NDArray]] = {}
+        self._open: dict[
+            int,
+            tuple[float, NDArray[np.float64], NDArray[np.float64], float, NDArray[np.float64]],
+        ] = {}
         self._time = -np.inf
 
     def add(

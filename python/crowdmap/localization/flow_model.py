@@ -65,6 +65,8 @@ log p over the observations. ``floor=0`` with ``score="paper"`` is the naive pro
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import i0e, log_ndtr
@@ -238,7 +240,10 @@ class FlowMatchingModel:
         w = fm.mode_weight
         usable = ~np.isnan(fm.mode_angle) & np.isfinite(fm.mode_speed) & (w > 0)
         order = np.argsort(~usable, axis=2, kind="stable")
-        take = lambda arr: np.take_along_axis(arr, order, axis=2)  # noqa: E731
+
+        def take(arr: NDArray[Any]) -> NDArray[Any]:
+            return np.take_along_axis(arr, order, axis=2)
+
         ok = take(usable)
         mu, kappa = take(np.nan_to_num(fm.mode_angle)), take(np.nan_to_num(_filled(fm.mode_kappa)))
         s = take(np.nan_to_num(fm.mode_speed))
@@ -284,7 +289,7 @@ class FlowMatchingModel:
         obs = as_array(observations, "observations", ncols=4)
         m = obs.shape[0]
         if m <= 1 or self.group_radius == 0 or self.group_speed == 0:
-            return m / self.persistence
+            return float(m / self.persistence)
         # single-linkage groups by union-find in the Rust core (numpy took 0.1 ms for 30)
         groups = _core.flow_group_count(obs, self.group_radius, self.group_speed)
         return float(groups) / self.persistence
@@ -336,7 +341,8 @@ class FlowMatchingModel:
                 self.floor,
                 self.unwatched,
             )
-            return total * (self.effective_count(obs) / obs.shape[0])
+            scaled: NDArray[np.float64] = total * (self.effective_count(obs) / obs.shape[0])
+            return scaled
         # One pass over particles x observations x modes in the Rust core: the numpy
         # version needed (P, M, K) temporaries and took 2.7 ms for 500 x 30 (the target is
         # 0.2 ms) and 0.85 s for 100,000 particles (benchmarks/localizer_update.py).

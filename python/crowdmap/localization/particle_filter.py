@@ -496,4 +496,5 @@ class ParticleFilter:
 
 def _normalised(log_weights: NDArray[np.float64]) -> NDArray[np.float64]:
     w = np.exp(log_weights - log_weights.max())
-    return w / w.sum()
+    normalised: NDArray[np.float64] = w / w.sum()
+    return normalised

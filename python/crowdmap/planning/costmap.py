@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -321,9 +322,9 @@ class Costmap:
             cost[cells] = np.where(bad, np.inf, blended)
         return cost
 
-    def _cached(self, name: str, compute: Callable[[], NDArray]) -> NDArray:
+    def _cached(self, name: str, compute: Callable[[], NDArray[Any]]) -> NDArray[Any]:
         """`compute()`, computed once per costmap (its layers are fixed)."""
-        cache = self.__dict__.setdefault("_cache", {})
+        cache: dict[str, NDArray[Any]] = self.__dict__.setdefault("_cache", {})
         if name not in cache:
             cache[name] = compute()
         return cache[name]

@@ -70,7 +70,8 @@ class CarrotFollower:
     @property
     def goal(self) -> NDArray[np.float64]:
         """The path's last point, world frame, m."""
-        return self.path[-1]
+        end: NDArray[np.float64] = self.path[-1]
+        return end
 
     def command(self, pose: ArrayLike) -> NDArray[np.float64]:
         """Velocity request in the robot frame (x forward, y left), m/s, shape (2,).
@@ -115,7 +116,9 @@ class CarrotFollower:
         s = min(max(s, 0.0), float(self._s[-1]))
         i = int(np.clip(np.searchsorted(self._s, s, side="right") - 1, 0, len(self.path) - 2))
         if len(self.path) == 1:
-            return self.path[0]
+            only: NDArray[np.float64] = self.path[0]
+            return only
         span = self._s[i + 1] - self._s[i]
         t = 0.0 if span <= 0 else (s - self._s[i]) / span
-        return self.path[i] + t * (self.path[i + 1] - self.path[i])
+        point: NDArray[np.float64] = self.path[i] + t * (self.path[i + 1] - self.path[i])
+        return point
