@@ -20,19 +20,20 @@ import tempfile
 import time
 from pathlib import Path
 
+from crowdmap.experiments.localization import LocalizationConfig
+from crowdmap.experiments.mapping import MappingConfig
 from crowdmap.experiments.navigation import NavigationConfig
 from crowdmap.experiments.runner import run_sweep
 from crowdmap.experiments.sweep import ReproduceConfig
 
 SWEEP = ReproduceConfig(
     scenes=("fountain", "canteen"),
-    mapping_duration=60.0,
-    testing_windows=0,
+    mapping=MappingConfig(mapping_duration=60.0, testing_windows=0),
+    localization=LocalizationConfig(duration=30.0, mapping_duration=60.0),
     localization_seeds=4,
-    localization_duration=30.0,
+    navigation=NavigationConfig(mapping_duration=60.0, min_timeout=20.0, timeout_per_metre=0.5),
     navigation_runs=4,
     localizers=("ground-truth",),
-    navigation=NavigationConfig(min_timeout=20.0, timeout_per_metre=0.5),
 )
 
 

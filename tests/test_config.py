@@ -37,7 +37,7 @@ BAD = [
     (NavigationConfig, "flow_only", "yes", "valid boolean"),
     (LostRobot, "slow_speed", 1.5, "less than or equal to 1"),
     (LostRobot, "update_period", math.nan, "finite"),
-    (ReproduceConfig, "localization_duration", -300.0, "greater than 0"),
+    (ReproduceConfig, "localization_seeds", -3, "greater than or equal to 0"),
     (ReproduceConfig, "navigation_runs", 2.5, "valid integer"),
     (FilterConfig, "n_particles", 0, "greater than or equal to 1"),
     (FilterConfig, "init_std", (0.1, 0.1), "2: field required"),
@@ -100,3 +100,8 @@ def test_cross_field_checks_keep_their_own_messages() -> None:
         LostRobot(slow_std=2.0, stop_std=1.0)
     with pytest.raises(InputError, match=r"^scene: expected one of"):
         ReproduceConfig(scenes=("atlantis",))
+    # the sweep's localization runs on the mapping experiment's map
+    with pytest.raises(InputError, match=r"^localization\.mapping_duration: expected mapping"):
+        ReproduceConfig(mapping=MappingConfig(mapping_duration=60.0))
+    with pytest.raises(InputError, match=r"^mapping\.route: expected None"):
+        ReproduceConfig(mapping=MappingConfig(route=((0.0, 0.0), (1.0, 1.0))))

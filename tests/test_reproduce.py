@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 from _cli import crowdmap
 from crowdmap.errors import InputError
+from crowdmap.experiments.localization import LocalizationConfig
+from crowdmap.experiments.mapping import MappingConfig
 from crowdmap.experiments.navigation import NavigationConfig
 from crowdmap.experiments.report import write_report
 from crowdmap.experiments.runner import run_sweep
@@ -26,16 +28,20 @@ from crowdmap.localization.localizer import FilterConfig
 #: (an episode that fails inside, which must be recorded and not stop the sweep).
 TINY = ReproduceConfig(
     scenes=("fountain",),
-    mapping_duration=20.0,
-    testing_windows=0,
+    mapping=MappingConfig(mapping_duration=20.0, testing_windows=0),
+    localization=LocalizationConfig(
+        duration=5.0, mapping_duration=20.0, filter=FilterConfig(n_particles=50)
+    ),
     localization_seeds=1,
-    localization_duration=5.0,
+    navigation=NavigationConfig(
+        mapping_duration=20.0,
+        min_timeout=3.0,
+        timeout_per_metre=0.05,
+        filter=FilterConfig(n_particles=50),
+    ),
     navigation_runs=3,
     localizers=("ground-truth",),
     planners=("astar-shortest",),
-    navigation=NavigationConfig(
-        min_timeout=3.0, timeout_per_metre=0.05, filter=FilterConfig(n_particles=50)
-    ),
     data=("no/such/recording/obsmat.txt",),
 )
 

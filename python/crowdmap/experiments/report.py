@@ -112,9 +112,11 @@ def _setup(config: ReproduceConfig) -> list[str]:
         f"| odometry noise | - | wheel level: scale std {sens.odometry.scale_std:g}, "
         f"wheel-base std {sens.odometry.wheel_base_std:g} (per run), random "
         f"k_L {sens.odometry.k_left:g} m, k_R {sens.odometry.k_right:g} m |",
-        f"| mapping | - | {config.mapping_duration:g} s patrol, 1 m cells, K-means + elbow |",
+        f"| mapping | - | {config.mapping.mapping_duration:g} s patrol, "
+        f"{config.mapping.resolution:g} m cells, K-means + elbow |",
         f"| localization runs | 300 s, 500 particles | {config.localization_seeds} seeds x "
-        f"{config.localization_duration:g} s, {nav.filter.n_particles} particles |",
+        f"{config.localization.duration:g} s, {config.localization.filter.n_particles} "
+        "particles |",
         f"| navigation runs | 50 per scene | {config.navigation_runs} per combination, "
         f"{nav.resolution:g} m planning cells, w_rc {nav.cost.w_rc:g}, "
         f"w_lc {nav.cost.w_lc:g}, c_min {nav.cost.c_min:g} |",

@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tempfile
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -27,9 +27,8 @@ from typing import Any
 import numpy as np
 
 from crowdmap import __version__
-from crowdmap._config import NonNegativeCount, Positive, settings
+from crowdmap._config import NonNegativeCount, settings
 from crowdmap.errors import InputError
-from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.localization import METHODS, LocalizationConfig, run_localization
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.experiments.navigation import (
@@ -60,30 +59,30 @@ class ReproduceConfig:
     seed
         Base seed: mapping uses ``seed + 1000``, localization seeds ``seed .. seed + n - 1``,
         navigation run i crowd seed ``seed + i``.
-    mapping_duration, testing_windows
-        Mapping stage length (s) and number of 60 s testing windows.
-    localization_seeds, localization_duration
-        Table 1: seeds per scene and run length (s).
-    navigation_runs, localizers, planners
-        Table 2: runs per combination, and the combinations (``ground-truth`` is the
-        reference row; the paper's are ``amcl`` and ``crowd``).
-    navigation
-        Navigation settings (its ``mapping_duration`` is replaced by ours); its particle
-        filter and episode settings serve the mapping and localization episodes too.
+    mapping
+        The mapping experiment (the mapping table and the patrol map that localization
+        uses); its ``route`` must be None (the scene's patrol).
+    localization, localization_seeds
+        Table 1: the localization experiment and its seeds per scene. Its runs use the
+        mapping experiment's map, so its ``mapping_duration`` must be the mapping's.
+    navigation, navigation_runs, localizers, planners
+        Table 2: the navigation experiment (its own ``mapping_duration`` sets the mapping
+        run along the tasks that builds its map), runs per combination, and the
+        combinations (``ground-truth`` is the reference row; the paper's are ``amcl``
+        and ``crowd``).
     data
         Recordings (ETH/UCY scene folders or obsmat files) for the real-crowd results.
     """
 
     scenes: tuple[str, ...] = ("fountain", "canteen", "conference")
     seed: NonNegativeCount = 0
-    mapping_duration: Positive = MAPPING_DURATION
-    testing_windows: NonNegativeCount = 2
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     localization_seeds: NonNegativeCount = 10
-    localization_duration: Positive = 300.0
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
     navigation_runs: NonNegativeCount = 50
     localizers: tuple[str, ...] = NAV_LOCALIZERS
     planners: tuple[str, ...] = PLANNERS
-    navigation: NavigationConfig = field(default_factory=NavigationConfig)
     data: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -105,9 +104,17 @@ class ReproduceConfig:
             values = getattr(self, name)
             if len(set(values)) != len(values):
                 raise InputError(f"{name}: expected distinct names, got {list(values)}")
-        object.__setattr__(
-            self, "navigation", replace(self.navigation, mapping_duration=self.mapping_duration)
-        )
+        if self.mapping.route is not None:
+            raise InputError(
+                "mapping.route: expected None (the sweep maps each scene along its patrol)"
+            )
+        if self.localization.mapping_duration != self.mapping.mapping_duration:
+            raise InputError(
+                "localization.mapping_duration: expected mapping.mapping_duration "
+                f"({self.mapping.mapping_duration:g} s), got "
+                f"{self.localization.mapping_duration:g} s: the sweep's localization runs "
+                "use the mapping experiment's map"
+            )
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form, with the versions of crowdmap and of the packages that compute
@@ -155,13 +162,12 @@ def recording_name(path: str) -> str:
 #: The short sweep of ``crowdmap reproduce --quick`` (a few minutes on 2 cores): the
 #: paper's two localizers only, and timeouts of 3 s per metre.
 QUICK = ReproduceConfig(
-    mapping_duration=120.0,
-    testing_windows=1,
+    mapping=MappingConfig(mapping_duration=120.0, testing_windows=1),
+    localization=LocalizationConfig(duration=60.0, mapping_duration=120.0),
     localization_seeds=2,
-    localization_duration=60.0,
+    navigation=NavigationConfig(mapping_duration=120.0, timeout_per_metre=3.0),
     navigation_runs=2,
     localizers=("amcl", "crowd"),
-    navigation=NavigationConfig(timeout_per_metre=3.0),
 )
 
 
@@ -223,13 +229,7 @@ def run_episode(
         raise InputError(f"{episode.key}: needs the scene's flow map")
     scene = load_scene(episode.scene)
     if episode.kind == "localization":
-        nav = config.navigation
-        cfg = LocalizationConfig(
-            duration=config.localization_duration,
-            mapping_duration=config.mapping_duration,
-            filter=nav.filter,
-            episode=nav.episode,
-        )
+        cfg = config.localization
         run = run_localization(scene, episode.seed, cfg, flow_map=flow_map)
         every = max(1, round(1.0 / cfg.episode.engine.dt))
         record: dict[str, Any] = {m: run.errors(m) for m in METHODS}
@@ -256,14 +256,11 @@ def map_for(episode: Episode) -> tuple[str, str]:
 
 def _mapping(config: ReproduceConfig, episode: Episode) -> tuple[dict[str, Any], bytes]:
     scene = load_scene(episode.scene)
-    if episode.method == TASK_MAP:
-        cfg = navigation_mapping_config(scene, config.navigation)
-    else:
-        cfg = MappingConfig(
-            mapping_duration=config.mapping_duration,
-            testing_windows=config.testing_windows,
-            episode=config.navigation.episode,
-        )
+    cfg = (
+        navigation_mapping_config(scene, config.navigation)
+        if episode.method == TASK_MAP
+        else config.mapping
+    )
     result = run_mapping(scene, episode.seed, cfg)
     record = result.summary()
     grid = result.truth_map.grid
