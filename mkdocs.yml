@@ -13,6 +13,7 @@ nav:
       - Datasets and interchange: api/datasets.md
       - Simulation: api/sim.md
       - Experiments: api/experiments.md
+      - Gymnasium environment: api/gym.md
 plugins:
   - search
   - mkdocstrings:

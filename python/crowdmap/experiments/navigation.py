@@ -57,7 +57,7 @@ from crowdmap.flowmap import FlowMap
 from crowdmap.grid import Grid
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.lidar_model import LikelihoodFieldModel
-from crowdmap.localization.localizer import FilterConfig, make_localizer
+from crowdmap.localization.localizer import FilterConfig, Localizer, make_localizer
 from crowdmap.metrics import ca_actions, position_errors, proximity
 from crowdmap.observations import robot_to_world_observations
 from crowdmap.planning import CarrotFollower, Costmap, CostParams, LiveFlow, make_planner
@@ -344,6 +344,32 @@ def navigation_mapping_config(scene: Scene, config: NavigationConfig) -> Mapping
     )
 
 
+def navigation_localizer(
+    name: str,
+    episode: CrowdEpisode,
+    start: NDArray[np.float64],
+    flow_map: FlowMap | None,
+    config: FilterConfig,
+    seed: int,
+) -> Localizer | None:
+    """The localizer `name` (one of `NAV_LOCALIZERS`) of a robot starting at `start`
+    (x, y, theta) in `episode` (built with lidar for ``amcl``); None for ``ground-truth``.
+    ``crowd`` needs the `flow_map`."""
+    if name == GROUND_TRUTH:
+        return None
+    lidar = flow = None
+    if name == "amcl":
+        grid, occupied = occupancy_grid(episode.scene)
+        lidar = LikelihoodFieldModel(
+            grid, occupied, episode.lidar_angles, max_range=episode.config.engine.lidar_range
+        )
+    elif name == "crowd":
+        if flow_map is None:
+            raise InputError("localizer 'crowd': needs a flow map")
+        flow = FlowMatchingModel(flow_map)
+    return make_localizer(name, start, config, lidar, flow, seed=seed)
+
+
 def position_std(covariance: NDArray[np.float64]) -> float:
     """The estimate's position uncertainty, m: the square root of the largest eigenvalue
     of the covariance's (x, y) block; NaN if the block is not finite (a broken
@@ -378,19 +404,7 @@ def run_navigation(
     goal = np.asarray(tasks[task].goal, dtype=np.float64)
     episode = CrowdEpisode(scene, cfg.episode, lidar=localizer == "amcl")
     obs, truth = episode.reset(seed=seed, start=start_pose)
-    lidar = flow = None
-    if localizer == "amcl":
-        grid, occupied = occupancy_grid(scene)
-        lidar = LikelihoodFieldModel(
-            grid, occupied, episode.lidar_angles, max_range=cfg.episode.engine.lidar_range
-        )
-    elif localizer == "crowd":
-        flow = FlowMatchingModel(flow_map)
-    loc = (
-        None
-        if localizer == GROUND_TRUTH
-        else make_localizer(localizer, truth.robot_pose, cfg.filter, lidar, flow, seed=seed)
-    )
+    loc = navigation_localizer(localizer, episode, truth.robot_pose, flow_map, cfg.filter, seed)
     drive = Drive({localizer: loc}, obs.odometry)
     costmap = scene_costmap(scene, flow_map, cfg)
     plnr = make_planner(planner, costmap, snap=True, replan_margin=cfg.replan_margin)
