@@ -17,6 +17,13 @@ def test_help_explains_options_with_units():
     for option, unit in [("--resolution", "m."), ("--dt", "s."), ("--min-speed", "m/s")]:
         assert option in out and unit in out
     assert "evaluate-map" in crowdmap("--help").stdout
+    # a flag takes no value, so its help shows none; every default is spelled out
+    json_line = next(
+        line for line in crowdmap("evaluate-map", "-h").stdout.splitlines() if "--json" in line
+    )
+    assert "<bool>" not in json_line
+    reproduce = " ".join(crowdmap("reproduce", "-h").stdout.replace("│", " ").split())
+    assert "(default: one per CPU)" in reproduce and "(default: all of them)" in reproduce
 
 
 def test_map_without_data_uses_the_synthetic_corridor(tmp_path):
@@ -140,18 +147,24 @@ def test_the_localization_package_exports_its_building_blocks():
 
 @pytest.mark.slow
 def test_usage_errors_are_one_line_naming_the_option():
-    for args, option in (
-        (["map", "--max-clusters", "0"], "'--max-clusters'"),
-        (["map", "--format", "nope"], "'--format'"),
-        (["map", "--bogus"], "--bogus"),
+    for args, start in (
+        (["map", "--max-clusters", "0"], "--max-clusters: input should be greater"),
+        (["map", "--format", "nope"], "--format: 'nope' is not one of"),
+        (["map", "--bogus"], "No such option: --bogus"),
         (
             ["plan", "--map", "m.npz", "--start", "1,1", "--goal", "2,2", "--planner", "x"],
-            "'--planner'",
+            "--planner: 'x' is not one of",
         ),
+        # the library's parameter names become the options the user gave
+        (["map", "--resolution", "-1"], "--resolution: expected a positive number"),
+        (["map", "--dt=0"], "--dt: expected a positive number"),
+        (["simulate", "--scene-file", "nosuch.yaml"], "--scene-file: nosuch.yaml: no such file"),
+        (["reproduce", "--out", "r", "--data", "no/such/recording"], "--data: "),
     ):
         res = crowdmap(*args)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
-        assert res.stderr.startswith("crowdmap: error: ") and option in res.stderr
+        assert res.stderr.startswith(f"crowdmap: error: {start}"), res.stderr
+        assert "Warning" not in res.stderr
     plan_help = crowdmap("plan", "-h").stdout
     assert "<astar-shortest|" in plan_help and "<admissible|paper>" in plan_help  # choices shown
     res = crowdmap("map", "--out", Path(__file__).parent)  # a folder, not a file

@@ -40,6 +40,7 @@ def _options(
             "-V",
             callback=_print_version,
             is_eager=True,
+            metavar="",
             help="Print the version and exit.",
         ),
     ] = False,
@@ -54,7 +55,12 @@ for _module in (recordings, sim, experiment, plan, reproduce):
 def main() -> None:
     """Entry point of the ``crowdmap`` script."""
     # typer carries its own copy of click; its usage errors are not importable from typer
-    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+    from typer._click.exceptions import (
+        BadParameter,
+        MissingParameter,
+        NoArgsIsHelpError,
+        UsageError,
+    )
 
     try:
         try:
@@ -64,7 +70,19 @@ def main() -> None:
             sys.exit(exc.exit_code)
         except UsageError as exc:  # a bad option or value: in the one error style
             hint = f"{exc.ctx.command_path} -h" if exc.ctx is not None else "crowdmap -h"
-            typer.echo(f"crowdmap: error: {exc.format_message()} (see {hint})", err=True)
+            message = exc.format_message()
+            param = getattr(exc, "param", None)
+            if (
+                isinstance(exc, BadParameter)
+                and not isinstance(exc, MissingParameter)
+                and exc.message
+                and param is not None
+                and param.opts
+            ):
+                # "--option: what was wrong", as every other error names its option
+                detail = exc.message.removeprefix("Value error, ")
+                message = f"{param.opts[0]}: {detail[:1].lower()}{detail[1:]}"
+            typer.echo(f"crowdmap: error: {message} (see {hint})", err=True)
             sys.exit(2)
         except typer.Abort:  # end of input at a prompt
             typer.echo("crowdmap: aborted", err=True)
@@ -74,7 +92,7 @@ def main() -> None:
         sys.exit(code if isinstance(code, int) else 0)
     except (InputError, OSError) as exc:
         message = (
-            str(exc)
+            _option_named(str(exc), sys.argv[1:])
             if isinstance(exc, InputError)
             else f"{exc.filename or ''}: {exc.strerror or exc}"
         )
@@ -83,6 +101,18 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("crowdmap: interrupted", err=True)
         sys.exit(130)  # 128 + SIGINT, the shell's convention
+
+
+def _option_named(message: str, args: list[str]) -> str:
+    """`message` with a leading Python parameter name (``frame_rate: ...``) replaced by
+    the option the user gave for it (``--frame-rate: ...``), when they gave one: the
+    library names its parameters, the command line its options."""
+    name, sep, rest = message.partition(": ")
+    if not sep or not name.isidentifier():
+        return message
+    option = "--" + name.replace("_", "-")
+    given = any(a == option or a.startswith(option + "=") for a in args)
+    return f"{option}: {rest}" if given else message
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ SceneFileOpt = Annotated[
 ]
 
 SeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON.")]
+JsonOpt = Annotated[bool, typer.Option("--json", metavar="", help="Print the result as JSON.")]
 MappingDurationOpt = Annotated[
     float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")
 ]
@@ -39,6 +39,8 @@ def scene_from(name: str | None, scene_file: Path | None) -> Scene:
     if name is not None and scene_file is None:
         return load_scene(name)
     if name is None and scene_file is not None:
+        if not scene_file.is_file():
+            raise InputError(f"--scene-file: {scene_file}: no such file")
         return load_scene(scene_file)
     raise InputError("give a scene NAME or --scene-file PATH (one of them)")
 

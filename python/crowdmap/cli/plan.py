@@ -47,12 +47,15 @@ def plan_command(
         typer.Option(
             "--inflation",
             min=0.0,
-            help="Blocking radius around geometry, m [default: robot radius + 0.1].",
+            help="Blocking radius around geometry, m (default: the robot radius + 0.1).",
             show_default=False,
         ),
     ] = None,
     snap: Annotated[
-        bool, typer.Option("--snap", help="Move a blocked start/goal to the nearest free cell.")
+        bool,
+        typer.Option(
+            "--snap", metavar="", help="Move a blocked start/goal to the nearest free cell."
+        ),
     ] = False,
     heuristic: Annotated[
         Heuristic,

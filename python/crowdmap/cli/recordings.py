@@ -134,6 +134,7 @@ def map_command(
         bool,
         typer.Option(
             "--borrow-neighbours",
+            metavar="",
             help="Spatial smoothing: a cell without modes takes those of its busiest "
             "neighbour that has modes.",
         ),

@@ -23,19 +23,24 @@ class Backend(StrEnum):
 def reproduce_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for report.md, figures, results.")],
     quick: Annotated[
-        bool, typer.Option("--quick", help="Few seeds and runs, short episodes (minutes).")
+        bool,
+        typer.Option("--quick", metavar="", help="Few seeds and runs, short episodes (minutes)."),
     ] = False,
     backend: Annotated[
         Backend, typer.Option("--backend", help="local (process pool) or ray (cluster).")
     ] = Backend.local,
     workers: Annotated[
         int | None,
-        typer.Option("--workers", help="Parallel episodes [default: CPUs].", show_default=False),
+        typer.Option(
+            "--workers", help="Parallel episodes (default: one per CPU).", show_default=False
+        ),
     ] = None,
     scenes: Annotated[
         str | None,
         typer.Option(
-            "--scenes", help="Comma-separated built-in scenes [default: all].", show_default=False
+            "--scenes",
+            help="Comma-separated built-in scenes (default: all of them).",
+            show_default=False,
         ),
     ] = None,
     data: Annotated[
@@ -48,7 +53,8 @@ def reproduce_command(
         ),
     ] = None,
     force: Annotated[
-        bool, typer.Option("--force", help="Replace results of a different configuration.")
+        bool,
+        typer.Option("--force", metavar="", help="Replace results of a different configuration."),
     ] = False,
 ) -> None:
     """Run the mapping, localization and navigation experiments and write DIR/report.md.
