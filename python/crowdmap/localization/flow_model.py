@@ -13,9 +13,9 @@ x_p + R(theta_p) (x, y), direction phi = theta + theta_p. Three scores, chosen b
   (neutral) would be the textbook choice, but then a particle that puts every movement
   off the map scores 0 and beats every on-map particle whose movements fit the map less
   than p_ref does: particles escape the map. With 0, global localization and kidnap
-  recovery on a 20 x 20 m synthetic field failed (tests/test_localization.py) and on the
-  ETH/UCY replays (seeds 10 and 11, not the reported ones) mean RMSE was 1.55 / 1.37 /
-  2.28 m on hotel / zara01 / zara02 against 1.31 / 1.27 / 2.28 m with -1;
+  recovery on a 20 x 20 m synthetic field failed (tests/test_localization.py), and on the
+  ETH/UCY replays (``benchmarks/replay_study.py``, seeds 10 and 11, not the reported
+  ones) the error was higher on hotel and zara01 than with -1 and equal on zara02;
 - otherwise log-ratio = log[(1 - eps) rho_c p_c(l, phi) + eps p_ref(l, phi)] - log p_ref(l, phi)
 
   where p_c is the cell's (speed, direction) density (`FlowMap.log_density`: its modes'
@@ -54,13 +54,13 @@ multi-direction cell score below a one-direction cell whatever the observed dire
 
 For those two, a movement starting in a cell without directions, or off the map, scores
 `empty` (default 0): people were never seen walking there, so a particle that puts them
-there is unlikely. Measured on the ETH/UCY replays (``benchmarks/replay_study.py``), a
-neutral empty score (1) let particles drift off the mapped area and lost to odometry
-everywhere (RMSE 1.7-2.0 m against 1.1-1.4 m), while 0 gave the lowest errors of the
-settings tried. Per observation their likelihood is a mixture with a uniform floor,
-p = floor + (1 - floor) * s, so one odd pedestrian (someone walking against the flow) can
-lower a good particle's weight but never zero it; a particle's log-likelihood is the sum of
-log p over the observations. ``floor=0`` with ``score="paper"`` is the naive product of q.
+there is unlikely. On the ETH/UCY replays (``benchmarks/replay_study.py``), a neutral
+empty score (1) let particles drift off the mapped area and lost to odometry everywhere,
+while 0 gave the lowest errors of the settings tried. Per observation their likelihood is
+a mixture with a uniform floor, p = floor + (1 - floor) * s, so one odd pedestrian
+(someone walking against the flow) can lower a good particle's weight but never zero it;
+a particle's log-likelihood is the sum of log p over the observations. ``floor=0`` with
+``score="paper"`` is the naive product of q.
 """
 
 from __future__ import annotations

@@ -150,11 +150,10 @@ class ParticleFilter:
         both 0 (the default, as in nav2) disable recovery. AMCL suggests 0.001 and 0.1 for
         its 5-10 Hz laser updates; crowd observations complete about once a second, so
         0.01 and 0.2 keep roughly the same time constants in seconds (about 100 s and
-        5 s). Measured limits: on the ETH/UCY replays recovery fired on ordinary
-        likelihood dips and raised RMSE (``benchmarks/replay_study.py``). After a
-        kidnapping in a 20 x 20 m synthetic flow field (the tests), 12 of 20 seeds were
-        within 0.5 m again 35 updates later; the others were still searching (at most
-        10 % random particles per update cover that space slowly).
+        5 s). Its limits: on the ETH/UCY replays recovery fires on ordinary likelihood
+        dips and raises the error (``benchmarks/replay_study.py``); after a kidnapping it
+        finds the robot again, but slowly, as at most 10 % random particles per update
+        cover a large space slowly (``tests/test_localization.py``).
     random_pose
         Sampler of random poses (uniform over the map's free space, say) for recovery and
         global initialisation; required when recovery is on.
@@ -357,8 +356,7 @@ class ParticleFilter:
         # Weighted mean per-observation likelihood (AMCL's w_avg), in log space, over the
         # particles that were not just injected: random particles explain the data badly
         # by design, and counting them pulls the short-term average below the long-term
-        # one, which asks for more of them. In the kidnapping test the filter found the
-        # robot within 55 updates in 9 of 10 seeds this way, and in 5 of 10 counting them.
+        # one, which asks for more of them (a kidnapped robot is then found later).
         fresh = self._fresh
         mixed = fresh.shape == ll.shape and fresh.any() and not fresh.all()
         old = ~fresh if mixed else slice(None)

@@ -165,10 +165,8 @@ class EngineConfig:
         Simulation step, s.
     pedestrian_sensing_range
         How far a pedestrian's avoidance looks for other people, m. 3 m keeps dense crowds
-        moving and steps faster: over 120 s of fountain (``python benchmarks/crowd_health.py
-        --scenes fountain --duration 120 --pedestrian-range R``) the crowd walked at
-        1.08 m/s with nobody replaced at 3 m, against 0.97 m/s and 3 stuck walkers
-        replaced at 5 m.
+        moving and steps faster than 5 m (``python benchmarks/crowd_health.py --scenes
+        fountain --duration 120 --pedestrian-range R``; the README gives the numbers).
     robot_sensing_range
         How far the robot's avoidance looks for people, m (its perception range).
     horizon
