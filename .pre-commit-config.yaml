@@ -38,3 +38,9 @@ repos:
         language: system
         types: [rust]
         pass_filenames: false
+      - id: mkdocs
+        name: mkdocs build --strict (the API reference)
+        entry: python -m mkdocs build --strict -q --site-dir build/docs
+        language: system
+        files: ^(python/.*\.py|docs/.*|mkdocs\.yml)$
+        pass_filenames: false

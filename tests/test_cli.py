@@ -125,6 +125,20 @@ def test_version_and_short_help():
     assert res.returncode == 0 and "--resolution" in res.stdout
 
 
+def test_the_citation_file_cites_this_version():
+    """The version is set once, in Cargo.toml (pyproject reads it); CITATION.cff, which
+    cannot read it, must say the same."""
+    import crowdmap as package
+
+    citation = (Path(__file__).parents[1] / "CITATION.cff").read_text()
+    versions = [
+        line.split(":", 1)[1].strip()
+        for line in citation.splitlines()
+        if line.startswith("version:")
+    ]
+    assert versions == [package.__version__]
+
+
 def test_ctrl_c_exits_130_without_a_traceback(monkeypatch, capsys):
     import crowdmap.cli as cli
 
@@ -193,3 +207,28 @@ def test_outputs_are_checked_before_any_work(tmp_path):
         assert res.stderr.startswith(f"crowdmap: error: {option} "), res.stderr
     assert existing.read_text() == "keep"
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_what_the_readme_commands_write_is_ignored_by_git():
+    """Running the README's commands in a clone leaves no untracked file behind."""
+    import re
+    import shutil
+    import subprocess
+
+    root = Path(__file__).parents[1]
+    if shutil.which("git") is None or not (root / ".git").exists():
+        pytest.skip("needs git and a git checkout")
+    commands = [
+        line.strip()
+        for line in (root / "README.md").read_text().splitlines()
+        if line.startswith("    ") and "crowdmap " in line
+    ]
+    outputs = {
+        m.group(2) for c in commands for m in re.finditer(r"--(out|plot|video|ros)[ =]([^ `)]+)", c)
+    }
+    assert {"reproduce", "flowmap.npz", "run.gif"} <= outputs  # the parse found them
+    for path in sorted(outputs):
+        # a name without a suffix is an output folder (git matches /name/ only on folders)
+        name = path if Path(path).suffix or path.endswith("/") else path + "/"
+        ignored = subprocess.run(["git", "check-ignore", "-q", name], cwd=root, check=False)
+        assert ignored.returncode == 0, f"{path} is written by a README command but not ignored"

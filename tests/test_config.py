@@ -16,6 +16,7 @@ from crowdmap.experiments.mapping import MappingConfig
 from crowdmap.experiments.navigation import LostRobot, NavigationConfig
 from crowdmap.experiments.replay import ReplayConfig
 from crowdmap.experiments.sweep import ReproduceConfig
+from crowdmap.gym import RewardWeights
 from crowdmap.localization.localizer import FilterConfig, Fusion
 from crowdmap.planning.costmap import CostParams
 from crowdmap.sim.episode import EpisodeConfig, SensorConfig
@@ -48,6 +49,7 @@ BAD = [
     (SensorConfig, "detection_probability", 1.2, "less than or equal to 1"),
     (SensorConfig, "position_noise", -0.05, "greater than or equal to 0"),
     (EngineConfig, "dt", 0.0, "greater than 0"),
+    (RewardWeights, "goal", math.inf, "finite"),
     (EngineConfig, "lidar_beams", 0, "greater than or equal to 1"),
     (RobotControl, "max_acceleration", -1.0, "greater than 0"),
     (RobotControl, "effective_center", 1, "valid boolean"),

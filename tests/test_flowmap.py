@@ -310,7 +310,8 @@ def test_non_npz_file(tmp_path: Path, kind: str):
         import pickle
 
         path.write_bytes(pickle.dumps({"mode_angle": [1, 2]}))
-    load_error(path)
+    message = load_error(path)
+    assert "allow_pickle" not in message  # numpy's invitation to unpickle is not passed on
 
 
 def test_missing_file(tmp_path: Path):
@@ -428,3 +429,31 @@ def test_saved_file_gets_ordinary_permissions(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_figures_reports_and_animations_are_written_whole_or_not_at_all(tmp_path: Path):
+    from crowdmap._files import atomic_path, save_figure, write_text
+    from matplotlib.figure import Figure
+
+    figure, report = tmp_path / "f.png", tmp_path / "report.md"
+    fig = Figure()
+    fig.add_subplot().plot([0, 1], [0, 1])
+    save_figure(fig, figure, dpi=50)
+    write_text(report, "old")
+    kept = figure.read_bytes()
+    assert kept[:4] == b"\x89PNG"
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("renderer failed")
+
+    fig.savefig = broken  # type: ignore[method-assign]
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        save_figure(fig, figure, dpi=50)
+    with pytest.raises(RuntimeError, match="encoder failed"), atomic_path(tmp_path / "v.gif") as p:
+        p.write_bytes(b"GIF8 half")
+        raise RuntimeError("encoder failed")
+    assert figure.read_bytes() == kept and report.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png", "report.md"]
+    with atomic_path(tmp_path / "v.gif") as p:
+        p.write_bytes(b"GIF89a")
+    assert (tmp_path / "v.gif").read_bytes() == b"GIF89a"

@@ -308,3 +308,33 @@ def test_the_navigation_map_is_built_along_the_tasks() -> None:
     )
     with pytest.raises(InputError, match="no robot tasks"):
         task_route(no_tasks)
+
+
+def test_ca_plot_keeps_its_bars_readable_when_an_interval_is_huge() -> None:
+    """Two runs give a t interval many times the bars (a quick report's): the scale
+    follows the runs, and the label says the interval is cut."""
+    from crowdmap.experiments.navigation import plot_ca_actions
+
+    def cell(mean: float, std: float, ci: tuple[float, float]) -> dict[str, object]:
+        return {"ca_actions_mean": mean, "ca_actions_std": std, "ca_actions_ci": ci}
+
+    summary = {
+        "crowd/astar-shortest": cell(30.0, 6.0, (0.0, 600.0)),
+        "crowd/crowdplanner": cell(20.0, 4.0, (12.0, 28.0)),
+    }
+    ax = plot_ca_actions({"fountain": summary}, "t").axes[0]
+    low, high = ax.get_ylim()
+    assert low == 0.0 and 36.0 <= high <= 60.0  # 1.5 x (30 + 6), far below 600
+    assert "cut" in ax.get_ylabel()
+    calm = {"crowd/crowdplanner": cell(20.0, 4.0, (12.0, 28.0))}
+    assert "cut" not in plot_ca_actions({"fountain": calm}, "t").axes[0].get_ylabel()
+
+
+def test_ca_intervals_of_few_runs_are_clipped_at_zero() -> None:
+    scene = parse_scene(EMPTY, "empty.yaml")
+    record = run_navigation(
+        scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, FAST
+    ).record()
+    runs = [{**record, "ca_actions": 0.0}, {**record, "ca_actions": 40.0}]
+    low, high = summarize(runs)["ground-truth/astar-shortest"]["ca_actions_ci"]
+    assert low == 0.0 and high > 200.0  # t(0.975, 1) = 12.7: the raw interval starts below 0

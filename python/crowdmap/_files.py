@@ -6,14 +6,18 @@ import os
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from crowdmap.errors import InputError, file_error
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def read_npz(
@@ -112,6 +116,34 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], Any]) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_figure(figure: Figure, path: Path, dpi: int) -> None:
+    """Save a matplotlib `figure` to `path` atomically (its format from the suffix)."""
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    atomic_write(Path(path), lambda f: figure.savefig(f, format=fmt, dpi=dpi))
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write `text` (UTF-8) to `path` atomically."""
+    atomic_write(Path(path), lambda f: f.write(text.encode("utf-8")))
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside `path`, with its suffix, for writers that need a file
+    name (an animation's); renamed over `path` when the block succeeds, removed when
+    it fails."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -28,6 +28,7 @@ SceneFileOpt = Annotated[
 ]
 
 SeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")]
+ResolutionOpt = Annotated[float, typer.Option("--resolution", help="Cell side, m.")]
 JsonOpt = Annotated[bool, typer.Option("--json", metavar="", help="Print the result as JSON.")]
 MappingDurationOpt = Annotated[
     float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")

@@ -10,10 +10,11 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
-from crowdmap._files import check_writable
+from crowdmap._files import check_writable, write_text
 from crowdmap.cli._common import (
     JsonOpt,
     MappingDurationOpt,
+    ResolutionOpt,
     SceneArg,
     SceneFileOpt,
     SeedOpt,
@@ -36,7 +37,7 @@ def mapping_command(
         float, typer.Option("--testing-window", min=1.0, help="Each testing window, s.")
     ] = 60.0,
     windows: Annotated[int, typer.Option("--windows", min=1, help="Testing windows.")] = 2,
-    resolution: Annotated[float, typer.Option("--resolution", help="Cell side, m.")] = 1.0,
+    resolution: ResolutionOpt = 1.0,
     seed: SeedOpt = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures, maps, result.")] = Path(
         "mapping"
@@ -67,7 +68,7 @@ def mapping_command(
     result.robot_map.save(out / "robot_map.npz")
     result.truth_map.save(out / "truth_map.npz")
     summary = {"scene": scene.name, "seed": seed, "config": config_dict(config), **result.summary()}
-    (out / "result.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_text(out / "result.json", json.dumps(summary, indent=2) + "\n")
     if as_json:
         typer.echo(json.dumps({k: v for k, v in summary.items() if k != "curve"}))
         return
@@ -135,7 +136,7 @@ def localization_command(
         **summary,
         "paper_mse": PAPER_MSE.get(scene.name, {}),
     }
-    (out / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_text(out / "result.json", json.dumps(result, indent=2) + "\n")
     if as_json:
         typer.echo(json.dumps(summary))
         return
@@ -206,7 +207,7 @@ def navigation_command(
         "summary": summary,
         "records": records,
     }
-    (out / "result.json").write_text(json.dumps(strict_json(document), indent=2) + "\n")
+    write_text(out / "result.json", json.dumps(strict_json(document), indent=2) + "\n")
     if as_json:
         typer.echo(json.dumps(strict_json(summary)))
         return

@@ -10,6 +10,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
+from crowdmap._files import save_figure
 from crowdmap.cli._common import JsonOpt, parse_point, scene_from
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
@@ -148,7 +149,7 @@ def _plot_plan(costmap: Costmap, flow_map: FlowMap, plan: Plan, path: Path, plan
         ax.plot(plan.xy[:, 0], plan.xy[:, 1], color="tab:red", lw=2)
         ax.plot(*plan.xy[0], "o", color="tab:red")
         ax.plot(*plan.xy[-1], "*", color="tab:red", ms=12)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def register(app: typer.Typer) -> None:

@@ -11,8 +11,8 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
-from crowdmap._files import check_writable
-from crowdmap.cli._common import JsonOpt, parse_point, strict_json
+from crowdmap._files import check_writable, save_figure
+from crowdmap.cli._common import JsonOpt, ResolutionOpt, SeedOpt, parse_point, strict_json
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -86,7 +86,7 @@ def map_command(
             show_default=False,
         ),
     ] = None,
-    resolution: Annotated[float, typer.Option("--resolution", help="Cell side, m.")] = 1.0,
+    resolution: ResolutionOpt = 1.0,
     origin: Annotated[
         str,
         typer.Option(
@@ -165,7 +165,7 @@ def map_command(
             show_default=False,
         ),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
+    seed: SeedOpt = 0,
 ) -> None:
     """Build a crowd-flow map from recordings (or, with no DATA, from a synthetic corridor)."""
     if plot is not None:
@@ -225,7 +225,7 @@ def _plot(flow_map: FlowMap, data: list[Path] | None, path: Path) -> None:
         homography = read_homography(folder / "H.txt")
     fig = plot_flow_map(flow_map, background=background, homography=homography)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     typer.echo(f"{path}: flow map figure")
 
 
@@ -312,7 +312,7 @@ def replay_localize_command(
             "(whoever walks farthest after --from).",
         ),
     ] = "auto",
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
+    seed: SeedOpt = 0,
     as_json: JsonOpt = False,
 ) -> None:
     """Localize a virtual robot walking a recorded pedestrian's path, from the crowd alone."""

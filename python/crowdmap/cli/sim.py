@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from crowdmap._files import check_writable
+from crowdmap._files import check_writable, save_figure
 from crowdmap.cli._common import SceneArg, SceneFileOpt, SeedOpt, scene_from, sim_progress
 from crowdmap.errors import InputError
 from crowdmap.sim.scene import builtin_scenes, load_scene
@@ -40,7 +40,7 @@ def show_scene_command(
     check_figure_path(out, "--out")
     scene = scene_from(name, scene_file)
     out.parent.mkdir(parents=True, exist_ok=True)
-    plot_scene(scene).savefig(out, dpi=120)
+    save_figure(plot_scene(scene), out, dpi=120)
     typer.echo(f"{out}: {scene.name}")
 
 

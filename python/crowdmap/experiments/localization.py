@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crowdmap._config import Positive, Share, settings
+from crowdmap._files import save_figure
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
@@ -171,7 +172,7 @@ def save_figures(runs: list[LocalizationRun], out_dir: Path, title: str) -> list
     ax.legend(fontsize=8)
     ax.set_title(f"{title}: trajectories (first seed)")
     paths.append(out_dir / "trajectories.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
 
     fig = Figure(figsize=(9, 4.5), layout="constrained")
     ax = fig.add_subplot()
@@ -186,7 +187,7 @@ def save_figures(runs: list[LocalizationRun], out_dir: Path, title: str) -> list
     ax.legend(fontsize=8)
     ax.set_title(f"{title}: localization error")
     paths.append(out_dir / "error_vs_time.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
 
     fig = Figure(figsize=(7, 4.5), layout="constrained")
     ax = fig.add_subplot()
@@ -204,5 +205,5 @@ def save_figures(runs: list[LocalizationRun], out_dir: Path, title: str) -> list
     ax.legend(fontsize=8)
     ax.set_title(f"{title}: error against people in view")
     paths.append(out_dir / "error_vs_people.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     return paths

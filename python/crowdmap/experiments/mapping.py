@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crowdmap._config import Finite, NonNegativeCount, Positive, settings
+from crowdmap._files import save_figure
 from crowdmap._validation import positive
 from crowdmap.baseline_maps import uninformed_map
 from crowdmap.errors import InputError
@@ -260,14 +261,15 @@ def save_figures(result: MappingResult, out_dir: Path, title: str) -> list[Path]
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title)
     curve = out_dir / "mapping_quality.png"
-    fig.savefig(curve, dpi=120)
+    save_figure(fig, curve, dpi=120)
     if not result.testing:
         return [curve]
     heat = out_dir / "testing_loss.png"
-    plot_loss_heatmap(
+    loss = plot_loss_heatmap(
         result.testing[-1].loss,
         result.truth_map.grid,
         title=f"{title}: loss 1 - q̂ of the final map, last testing window",
         unmapped=result.testing[-1].unmapped,
-    ).savefig(heat, dpi=120)
+    )
+    save_figure(loss, heat, dpi=120)
     return [curve, heat]

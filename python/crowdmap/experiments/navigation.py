@@ -49,6 +49,7 @@ from crowdmap._config import (
     Share,
     settings,
 )
+from crowdmap._files import save_figure
 from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
@@ -709,6 +710,8 @@ def plot_ca_actions(summaries: dict[str, dict[str, dict[str, Any]]], title: str)
     )
     ax = fig.add_subplot()
     labels: list[str] = []
+    tops: list[float] = []  # mean + one std of the runs: where the bars' scale ends
+    highs: list[float] = []
     for group, summary in summaries.items():
         for key in sorted(summary):
             s = summary[key]
@@ -717,10 +720,21 @@ def plot_ca_actions(summaries: dict[str, dict[str, dict[str, Any]]], title: str)
             err = [[m - lo], [hi - m]] if math.isfinite(lo) else None
             colour = PLANNER_COLOURS.get(key.split("/")[1], "grey")
             ax.bar(len(labels), m, yerr=err, color=colour, capsize=3)
+            top = m + float(s.get("ca_actions_std", 0.0))
+            tops.append(top)
+            highs.append(float(hi))
             labels.append(f"{group}\n{key}" if len(summaries) > 1 else key)
         labels.append("")
+    cut = False
+    if tops and max(tops) > 0:
+        # the scale follows the runs, not an interval from a few of them, which can be
+        # many times larger and would squash every bar; such intervals are cut
+        ceiling = 1.5 * max(tops)
+        ax.set_ylim(0.0, ceiling)
+        cut = any(math.isfinite(h) and h > ceiling for h in highs)
     ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right", fontsize=7)
-    ax.set_ylabel("#CA actions per run (mean, 95 % CI)")
+    note = " (intervals cut at the top)" if cut else ""
+    ax.set_ylabel(f"#CA actions per run (mean, 95 % CI){note}")
     ax.set_title(title)
     return fig
 
@@ -734,7 +748,7 @@ def save_figures(
     """`plot_trajectories` and `plot_ca_actions` of one scene, as PNG files in `out_dir`."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / "trajectories.png", out_dir / "ca_actions.png"]
-    plot_trajectories(scene, records).savefig(paths[0], dpi=110)
+    save_figure(plot_trajectories(scene, records), paths[0], dpi=110)
     title = f"{scene.name}: collision-avoidance actions"
-    plot_ca_actions({scene.name: summary}, title).savefig(paths[1], dpi=110)
+    save_figure(plot_ca_actions({scene.name: summary}, title), paths[1], dpi=110)
     return paths

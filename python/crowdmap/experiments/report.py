@@ -16,6 +16,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from crowdmap._files import save_figure, write_text
 from crowdmap.experiments.localization import METHODS, PAPER_MSE
 from crowdmap.experiments.navigation import (
     PAPER_TABLE2,
@@ -75,7 +76,7 @@ def write_report(
         lines.append("")
     lines += ["## Configuration", "", "```json", json.dumps(config.as_dict(), indent=1), "```", ""]
     path = out / "report.md"
-    path.write_text("\n".join(lines), encoding="utf-8")
+    write_text(path, "\n".join(lines))
     return path
 
 
@@ -165,13 +166,13 @@ def _mapping(eps: list[StoredEpisode], figures: Path) -> list[str]:
             title=f"{e.scene}: map loss per cell",
             unmapped=None if unmapped is None else np.array(unmapped, dtype=bool),
         )
-        heat.savefig(figures / f"mapping_loss_{e.scene}.png", dpi=100)
+        save_figure(heat, figures / f"mapping_loss_{e.scene}.png", dpi=100)
     ax.set_xlabel("mapping time (s)")
     ax.set_ylabel("share")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=7, ncol=2)
     ax.set_title("mapping stage: quality and coverage over time")
-    fig.savefig(figures / "mapping_curves.png", dpi=110)
+    save_figure(fig, figures / "mapping_curves.png", dpi=110)
     lines += ["", "![mapping curves](figures/mapping_curves.png)", ""]
     lines += [f"![{e.scene} loss](figures/mapping_loss_{e.scene}.png)" for e in eps]
     return [*lines, ""]
@@ -218,7 +219,7 @@ def _localization(
         ax.set_ylabel("position error (m), mean over seeds")
         ax.set_title(scene)
         ax.legend(fontsize=7)
-    fig.savefig(figures / "localization_error.png", dpi=100)
+    save_figure(fig, figures / "localization_error.png", dpi=100)
     rmse = ["", "RMSE (m), mean over seeds:", "", "| scene | " + " | ".join(METHODS) + " |"]
     rmse.append("|---|" + "---|" * len(METHODS))
     for scene in scenes:
@@ -280,8 +281,10 @@ def _navigation(
                 f"{_fmt(cast(float, s['time_to_goal_mean']), 1)} |"
             )
         fig = plot_trajectories(load_scene(scene), records)
-        fig.savefig(figures / f"navigation_trajectories_{scene}.png", dpi=100)
-    plot_ca_actions(out, "collision-avoidance actions").savefig(figures / "ca_actions.png", dpi=110)
+        save_figure(fig, figures / f"navigation_trajectories_{scene}.png", dpi=100)
+    save_figure(
+        plot_ca_actions(out, "collision-avoidance actions"), figures / "ca_actions.png", dpi=110
+    )
     lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
     return [*lines, ""], out

@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from matplotlib.patches import Polygon as PolygonPatch
 
-from crowdmap._files import check_writable
+from crowdmap._files import atomic_path, check_writable
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
 from crowdmap.mapper import CrowdMapper
@@ -201,8 +201,8 @@ def animate_run(
 
     animation = FuncAnimation(fig, draw, frames=len(frame_times), blit=False)
     writer = PillowWriter(fps=fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=fps)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    animation.save(path, writer=writer, dpi=80)
+    with atomic_path(path) as partial:  # a failed encoding leaves no half-written file
+        animation.save(partial, writer=writer, dpi=80)
     return path
 
 
