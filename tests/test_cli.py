@@ -174,6 +174,8 @@ def test_usage_errors_are_one_line_naming_the_option():
         (["map", "--dt=0"], "--dt: expected a positive number"),
         (["simulate", "--scene-file", "nosuch.yaml"], "--scene-file: nosuch.yaml: no such file"),
         (["reproduce", "--out", "r", "--data", "no/such/recording"], "--data: "),
+        (["simulate", "fountain", "--video", "run.txt"], "--video run.txt: expected a .gif"),
+        (["map", "--plot", "m.xyz"], "--plot m.xyz: cannot write a figure"),
     ):
         res = crowdmap(*args)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr

@@ -36,7 +36,7 @@ def check_figure_path(path: str | PathLike[str], option: str = "figure") -> Path
     kinds = FigureCanvasBase.get_supported_filetypes()
     if p.suffix.lower().lstrip(".") not in kinds:
         raise InputError(
-            f"{p}: cannot write a figure of type {p.suffix or '(none)'!r}; "
+            f"{option} {p}: cannot write a figure of type {p.suffix or '(none)'!r}; "
             f"use one of {', '.join('.' + k for k in sorted(kinds))}"
         )
     return p

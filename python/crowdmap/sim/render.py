@@ -135,9 +135,9 @@ def check_animation_path(path: Path, option: str = "animation") -> Path:
     check_writable(path, option)
     suffix = path.suffix.lower()
     if suffix not in (".gif", ".mp4"):
-        raise InputError(f"{path}: expected a .gif or .mp4 animation file")
+        raise InputError(f"{option} {path}: expected a .gif or .mp4 animation file")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
-        raise InputError(f"{path}: .mp4 needs ffmpeg on the PATH; write a .gif instead")
+        raise InputError(f"{option} {path}: .mp4 needs ffmpeg on the PATH; write a .gif instead")
     return path
 
 
