@@ -130,3 +130,21 @@ def test_a_bad_action_is_refused():
     env.reset(seed=0)
     with pytest.raises(InputError, match=r"^action: expected a finite"):
         env.step(np.array([np.nan, 0.0]))
+
+
+def test_a_policy_runs_as_a_navigation_run_beside_the_planners():
+    from crowdmap.experiments.navigation import run_navigation, run_policy, summarize
+    from crowdmap.sim.scene import load_scene
+
+    scene = load_scene("canteen")
+    config = NavigationConfig(min_timeout=8.0, timeout_per_metre=0.1)
+    run = run_policy(scene, None, "ground-truth", toward_path, 1, 5, config, path=True)
+    assert run.planner == "policy" and run.reason in ("timeout", "goal", "collision-pedestrian")
+    assert run.truth.shape == run.estimate.shape and run.truth.shape[1] == 3
+    assert run.metrics["path_length"] > 2.0 and np.isfinite(run.metrics["min_distance"])
+    assert run.metrics["localization_rmse"] == 0.0  # the true pose
+    # the planner's run of the same task and crowd seed starts in the same crowd
+    planned = run_navigation(scene, None, "ground-truth", "astar-shortest", 1, 5, config)
+    np.testing.assert_array_equal(planned.truth[0], run.truth[0])
+    table = summarize([run.record(), planned.record()])
+    assert set(table) == {"ground-truth/policy", "ground-truth/astar-shortest"}

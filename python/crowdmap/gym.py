@@ -38,11 +38,13 @@ loop (`crowdmap.experiments.drive.Drive`), with the navigation experiment's rule
   ``reward=`` a function of those terms to replace the sum.
 
 The same seed gives the same episode. ``reset(seed, options)`` takes ``options={"task":
-i}`` to choose the scene's task i (otherwise one is drawn from the environment's
-generator). The ``crowd`` localizer and the ``flow`` observation need the robot's flow
-map: pass ``flow_map``, or the environment builds it once, at construction, with the
-navigation experiment's mapping run along the tasks (`mapping_stage`, crowd seed
-``map_seed``), which takes a few seconds of simulation.
+i}`` to choose the scene's task i and ``"crowd_seed"`` to choose the crowd (otherwise both
+are drawn from the environment's generator): the navigation experiment's run with that
+task and crowd seed meets the same crowd (`crowdmap.experiments.navigation.run_policy`).
+The ``crowd`` localizer and the ``flow`` observation need the robot's flow map: pass
+``flow_map``, or the environment builds it once, at construction, with the navigation
+experiment's mapping run along the tasks (`mapping_stage`, crowd seed ``map_seed``),
+which takes a few seconds of simulation.
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ from crowdmap.flowmap import FlowMap
 from crowdmap.geometry import world_to_robot
 from crowdmap.localization.localizer import Localizer
 from crowdmap.planning.planners import make_planner
-from crowdmap.sim.episode import CrowdEpisode
+from crowdmap.sim.episode import CrowdEpisode, Truth
 from crowdmap.sim.scene import Scene, load_scene
 
 ENV_ID = "crowdmap/CrowdNav-v0"
@@ -232,8 +234,9 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         tasks = self.scene.robot.tasks
         opts = dict(options or {})
         task = opts.pop("task", None)
+        crowd_seed = opts.pop("crowd_seed", None)
         if opts:
-            raise InputError(f"options: expected only 'task', got {sorted(opts)}")
+            raise InputError(f"options: expected 'task' and 'crowd_seed' only, got {sorted(opts)}")
         if task is None:
             task = int(self.np_random.integers(len(tasks)))
         if isinstance(task, bool) or not isinstance(task, int | np.integer):
@@ -243,7 +246,11 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
                 f"options['task']: scene {self.scene.name!r} has {len(tasks)} tasks, got {task}"
             )
         self.task = int(task)
-        crowd_seed = int(self.np_random.integers(2**31 - 1))
+        if crowd_seed is None:
+            crowd_seed = int(self.np_random.integers(2**31 - 1))
+        elif isinstance(crowd_seed, bool) or not isinstance(crowd_seed, int | np.integer):
+            raise InputError(f"options['crowd_seed']: expected an integer, got {crowd_seed!r}")
+        crowd_seed = int(crowd_seed)
         start = np.asarray(tasks[self.task].start, dtype=np.float64)
         self.goal = np.asarray(tasks[self.task].goal, dtype=np.float64)
         obs, truth = self._episode.reset(seed=crowd_seed, start=start)
@@ -341,6 +348,17 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         canvas = FigureCanvasAgg(fig)
         canvas.draw()
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    @property
+    def truth(self) -> Truth:
+        """The bird's-eye truth of the last step, for evaluation (a policy must not read
+        it)."""
+        return self._truth
+
+    @property
+    def estimate(self) -> NDArray[np.float64]:
+        """The localizer's pose estimate (x, y, theta) after the last step, world frame."""
+        return np.asarray(self._estimate, dtype=np.float64)
 
     def close(self) -> None:
         """Release the episode."""

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from crowdmap._config import (
@@ -475,13 +475,9 @@ def run_navigation(
                 reason = "no path"
                 break
     tr, est = np.asarray(truths), np.asarray(estimates)
-    velocity = np.diff(tr[:, :2], axis=0) / dt if len(tr) > 1 else np.zeros((0, 2))
     metrics = {
-        "path_length": float(np.linalg.norm(np.diff(tr[:, :2], axis=0), axis=1).sum()),
+        **_trajectory_metrics(tr, est, people, dt),
         "planned_length": first.length if first.found else math.nan,
-        "ca_actions": float(ca_actions(velocity, dt)) if len(velocity) else 0.0,
-        **proximity(tr[:, :2], people, dt),
-        "localization_rmse": _rmse(est, tr),
         "replans": float(replans),
         "slowed_time": lost.slowed_steps * dt,
         "stopped_time": lost.stopped_steps * dt,
@@ -499,6 +495,100 @@ def run_navigation(
         tr,
         est,
         first.xy if first.found else np.zeros((0, 2)),
+        dt,
+    )
+
+
+def _trajectory_metrics(
+    truth: NDArray[np.float64],
+    estimate: NDArray[np.float64],
+    people: list[NDArray[np.float64]],
+    dt: float,
+) -> dict[str, float]:
+    """``path_length``, ``ca_actions``, the proximity measures and ``localization_rmse``
+    of a run's true and estimated poses (T, 3) and the people's positions at each step."""
+    velocity = np.diff(truth[:, :2], axis=0) / dt if len(truth) > 1 else np.zeros((0, 2))
+    return {
+        "path_length": float(np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1).sum()),
+        "ca_actions": float(ca_actions(velocity, dt)) if len(velocity) else 0.0,
+        **proximity(truth[:, :2], people, dt),
+        "localization_rmse": _rmse(estimate, truth),
+    }
+
+
+def run_policy(
+    scene: Scene,
+    flow_map: FlowMap | None,
+    localizer: str,
+    policy: Callable[[dict[str, NDArray[Any]]], ArrayLike],
+    task: int,
+    seed: int,
+    config: NavigationConfig | None = None,
+    name: str = "policy",
+    **observation: Any,
+) -> NavigationRun:
+    """One navigation run driven by `policy` instead of a planner and path follower: the
+    run of `run_navigation` with the same task and crowd seed, through the gymnasium
+    environment (`crowdmap.gym.CrowdNavEnv`, which needs gymnasium), so a learned policy
+    stands in Table 2 beside the planners.
+
+    Parameters
+    ----------
+    scene, flow_map, localizer, task, seed, config
+        As in `run_navigation` (`flow_map` may be None unless the localizer is
+        ``crowd`` or the observation has ``flow``).
+    policy
+        Maps the environment's observation to its action, the desired robot-frame
+        velocity (vx, vy), m/s.
+    name
+        The run's planner column.
+    **observation
+        The environment's observation options (``lidar``, ``path``, ``flow``, ...).
+
+    Returns
+    -------
+    NavigationRun
+        With the metrics of `run_navigation` (``planned_length`` NaN, ``replans`` and the
+        lost-robot measures 0: the policy does its own) and an empty plan.
+    """
+    from crowdmap.gym import CrowdNavEnv
+
+    cfg = config or NavigationConfig()
+    env = CrowdNavEnv(scene, localizer=localizer, config=cfg, flow_map=flow_map, **observation)
+    obs, _ = env.reset(seed=seed, options={"task": task, "crowd_seed": seed})
+    truths, estimates, people = [env.truth.robot_pose], [env.estimate], [env.truth.xy]
+    outcome = "timeout"
+    while True:
+        obs, _, terminated, truncated, info = env.step(np.asarray(policy(obs), dtype=np.float32))
+        truths.append(env.truth.robot_pose)
+        estimates.append(env.estimate)
+        people.append(env.truth.xy)
+        if terminated or truncated:
+            outcome = info["outcome"]
+            break
+    env.close()
+    dt = cfg.episode.engine.dt
+    tr, est = np.asarray(truths), np.asarray(estimates)
+    metrics = {
+        **_trajectory_metrics(tr, est, people, dt),
+        "planned_length": math.nan,
+        "replans": 0.0,
+        "slowed_time": 0.0,
+        "stopped_time": 0.0,
+        "stops": 0.0,
+    }
+    return NavigationRun(
+        localizer,
+        name,
+        task,
+        seed,
+        outcome == "goal",
+        outcome,
+        float(env.truth.time),
+        metrics,
+        tr,
+        est,
+        np.zeros((0, 2)),
         dt,
     )
 
