@@ -47,8 +47,8 @@ FormatOpt = Annotated[
     Format,
     typer.Option(
         "--format",
-        help="File format: obsmat (ETH/UCY, 8 columns), fidxy (frame id x y) or atc "
-        "(ATC shopping-centre CSV, 6 or 8 columns).",
+        help="File format: obsmat (ETH/UCY, 8 columns), fidxy (frame id x y), atc "
+        "(ATC shopping-centre CSV, 6 or 8 columns) or rosbag (a ROS 2 bag's tracked people).",
     ),
 ]
 

@@ -60,6 +60,15 @@ def simulate_command(
             show_default=False,
         ),
     ] = None,
+    rosbag: Annotated[
+        Path | None,
+        typer.Option(
+            "--rosbag",
+            help="Also write the run as a ROS 2 bag (a new folder): /odom and the tracked "
+            "people (/tracked_persons, robot frame).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Simulate a scene with the robot patrolling its route; record everything to a run file."""
     from crowdmap.sim.episode import CrowdEpisode
@@ -71,6 +80,10 @@ def simulate_command(
         from crowdmap.sim.render import check_animation_path
 
         check_animation_path(video, "--video")
+    if rosbag is not None:
+        check_writable(rosbag, "--rosbag", folder=True)
+        if rosbag.exists():
+            raise InputError(f"--rosbag {rosbag}: exists; a bag is written into a new folder")
     scene = scene_from(name, scene_file)
     episode = CrowdEpisode(scene)
     route = scene.robot.patrol or [s[:2] for s in scene.robot.starts]
@@ -97,6 +110,12 @@ def simulate_command(
         from crowdmap.sim.render import animate_run
 
         typer.echo(f"{animate_run(RunFile.load(path), video)}: animation")
+    if rosbag is not None:
+        from crowdmap.datasets.rosbag import write_rosbag
+
+        run = RunFile.load(path)
+        bag = write_rosbag(rosbag, run.time, run.odometry, run.seen_t, run.seen_id, run.seen_xy)
+        typer.echo(f"{bag}: ROS 2 bag")
 
 
 def register(app: typer.Typer) -> None:

@@ -12,7 +12,7 @@ from crowdmap.errors import InputError, file_error
 from crowdmap.tracks import Tracks
 
 #: Formats `read_tracks` understands.
-FORMATS = ("obsmat", "fidxy", "atc")
+FORMATS = ("obsmat", "fidxy", "atc", "rosbag")
 
 __all__ = ["FORMATS", "read_atc", "read_fidxy", "read_obsmat", "read_tracks"]
 
@@ -27,11 +27,13 @@ def read_tracks(
     path
         The file (for ``obsmat``, also a folder holding ``obsmat.txt``).
     format
-        ``"obsmat"`` (ETH/UCY 8 columns), ``"fidxy"`` (``frame id x y``) or ``"atc"``
-        (the ATC shopping-centre CSV, `read_atc`).
+        ``"obsmat"`` (ETH/UCY 8 columns), ``"fidxy"`` (``frame id x y``), ``"atc"``
+        (the ATC shopping-centre CSV, `read_atc`) or ``"rosbag"`` (a ROS 2 bag's tracked
+        people in its odometry frame, `crowdmap.datasets.rosbag.read_rosbag`; needs the
+        ``ros`` extra).
     frame_rate
         Frame numbers per second, Hz. Optional for ``obsmat`` (default 25), required for
-        ``fidxy``, refused for ``atc`` (its time is in seconds).
+        ``fidxy``, refused for ``atc`` and ``rosbag`` (their time is in seconds).
 
     Raises
     ------
@@ -45,6 +47,12 @@ def read_tracks(
         raise file_error(p, None, "no such file or folder")
     if format == "obsmat":
         return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
+    if format == "rosbag":
+        if frame_rate is not None:
+            raise InputError(f"{p}: a ROS bag's time is in seconds; drop the frame rate")
+        from crowdmap.datasets.rosbag import read_rosbag
+
+        return read_rosbag(p).tracks
     if format == "atc":
         if frame_rate is not None:
             raise InputError(f"{p}: the atc format's time is in seconds; drop the frame rate")

@@ -1,0 +1,132 @@
+"""ROS 2 bags: a simulated run written as a bag reads back to the same people and odometry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+
+from _cli import crowdmap
+from crowdmap import FlowMap, InputError
+from crowdmap.datasets import read_tracks
+from crowdmap.datasets.rosbag import read_rosbag, typestore, write_rosbag
+from crowdmap.geometry import robot_to_world
+from crowdmap.sim.episode import CrowdEpisode
+from crowdmap.sim.scene import load_scene
+
+
+@pytest.fixture(scope="module")
+def episode() -> dict[str, np.ndarray]:
+    """6 s of a robot driving through the canteen: odometry and detections."""
+    ep = CrowdEpisode(load_scene("canteen"), lidar=False)
+    obs, _ = ep.reset(seed=3)
+    out: dict[str, list] = {"t": [], "odometry": [], "pt": [], "pid": [], "pxy": []}
+    for k in range(60):
+        obs, _ = ep.step([0.5, 0.1 * np.sin(k / 10)])
+        out["t"].append(obs.time)
+        out["odometry"].append(obs.odometry)
+        out["pt"] += [obs.time] * len(obs.track_ids)
+        out["pid"] += obs.track_ids.tolist()
+        out["pxy"].append(obs.track_xy)
+    return {
+        "t": np.asarray(out["t"]),
+        "odometry": np.asarray(out["odometry"]),
+        "pt": np.asarray(out["pt"]),
+        "pid": np.asarray(out["pid"]),
+        "pxy": np.concatenate(out["pxy"]),
+    }
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_a_written_bag_reads_back_to_the_same_people_and_odometry(tmp_path: Path, episode, storage):
+    e = episode
+    bag = write_rosbag(
+        tmp_path / "bag", e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"], storage
+    )
+    rec = read_rosbag(bag)
+    assert rec.frame == "odom"
+    t0 = e["t"][0]
+    np.testing.assert_allclose(rec.odometry[:, 0], e["t"] - t0, atol=1e-9)
+    np.testing.assert_allclose(rec.odometry[:, 1:], e["odometry"], atol=1e-9)
+    # the people come back in the odometry frame: each detection placed by its odometry pose
+    step = np.searchsorted(e["t"], e["pt"])
+    expected = np.array(
+        [
+            robot_to_world(xy[None], e["odometry"][k])[0]
+            for xy, k in zip(e["pxy"], step, strict=True)
+        ]
+    )
+    got = {
+        (int(i), round(float(t), 6)): xy
+        for i, t, xy in zip(rec.tracks.id, rec.tracks.t, rec.tracks.xy, strict=True)
+    }
+    names = {}  # bag ids are re-numbered in order of appearance
+    for pid, t, xy in zip(e["pid"], e["pt"] - t0, expected, strict=True):
+        key = (names.setdefault(int(pid), len(names)), round(float(t), 6))
+        np.testing.assert_allclose(got[key], xy, atol=1e-9)
+    assert len(got) == len(expected)
+    # read_tracks and the CLI read it as any recording
+    assert len(read_tracks(bag, "rosbag").id) == len(expected)
+    made = crowdmap("map", bag, "--format", "rosbag", "--out", tmp_path / "m.npz")
+    assert made.returncode == 0, made.stderr
+    assert np.sum(FlowMap.load(tmp_path / "m.npz").n_modes > 0) >= 1  # 6 s of people
+
+
+def test_simulate_writes_a_bag(tmp_path: Path):
+    res = crowdmap(
+        "simulate",
+        "canteen",
+        "--duration",
+        "3",
+        "--out",
+        tmp_path / "run.npz",
+        "--rosbag",
+        tmp_path / "bag",
+    )
+    assert res.returncode == 0, res.stderr
+    assert len(read_rosbag(tmp_path / "bag").odometry) == 31  # 0 s and 30 steps
+
+
+def _bag_with(tmp_path: Path, frame: str) -> Path:
+    """A bag of one People message (people_msgs) in `frame`, and odometry."""
+    from rosbags.rosbag2 import Writer
+
+    store = typestore()
+    types = store.types
+    stamp = types["builtin_interfaces/msg/Time"](sec=1, nanosec=0)
+    header = types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    point = types["geometry_msgs/msg/Point"]
+    person = types["people_msgs/msg/Person"](
+        name="ada", position=point(x=1.0, y=2.0, z=0.0), velocity=point(x=0.0, y=0.0, z=0.0),
+        reliability=1.0, tagnames=[], tags=[],
+    )  # fmt: skip
+    msg = types["people_msgs/msg/People"](header=header, people=[person])
+    path = tmp_path / f"bag_{frame}"
+    with Writer(path, version=9) as writer:
+        conn = writer.add_connection("/people", "people_msgs/msg/People", typestore=store)
+        writer.write(conn, 10**9, store.serialize_cdr(msg, "people_msgs/msg/People"))
+    return path
+
+
+def test_people_msgs_in_a_fixed_frame_need_no_odometry(tmp_path: Path):
+    rec = read_rosbag(_bag_with(tmp_path, "map"))
+    assert rec.frame == "map" and rec.tracks.xy.tolist() == [[1.0, 2.0]] and len(rec.odometry) == 0
+
+
+def test_bad_bags_name_the_problem(tmp_path: Path, episode):
+    e = episode
+    bag = write_rosbag(tmp_path / "bag", e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"])
+    with pytest.raises(InputError, match=r"no topic '/people'; the bag has /odom \(nav_msgs"):
+        read_rosbag(bag, people_topic="/people")
+    with pytest.raises(InputError, match=r"/odom: type nav_msgs/msg/Odometry, expected"):
+        read_rosbag(bag, people_topic="/odom")
+    with pytest.raises(InputError, match=r"not a readable ROS 2 bag"):
+        (tmp_path / "junk").mkdir()
+        read_rosbag(tmp_path / "junk")
+    with pytest.raises(InputError, match=r"exists; a bag is written into a new folder"):
+        write_rosbag(bag, e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"])
+    res = crowdmap("map", tmp_path / "nosuch", "--format", "rosbag", "--out", tmp_path / "m.npz")
+    assert res.returncode == 2 and "no such file" in res.stderr
