@@ -6,10 +6,10 @@ Run from the repository root (after ``pip install -e ".[gym]"``)::
 
 Times, in one run: the bare episode (`CrowdEpisode.step` with a constant command, the
 simulator alone: the reference), one `CrowdNavEnv` (ground-truth pose, the default
-observation), the same with lidar and path, and a `gymnasium.vector.AsyncVectorEnv` of two
-environments (one per core of a 2-core machine; steps counted per environment). Episodes
-that end are reset (a new seed each). Prints steps per second and each row's ratio to the
-bare episode.
+observation), the same with lidar and path, and `gymnasium.vector.AsyncVectorEnv` of one
+and of two environments (one per core of a 2-core machine; the steps of all its
+environments together, per second). Episodes that end are reset (a new seed each). Prints
+steps per second and each row's ratio to the bare episode.
 """
 
 from __future__ import annotations
@@ -48,8 +48,9 @@ def single(scene: str, steps: int, **options: object) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def vector(scene: str, steps: int, n: int = 2) -> float:
-    """Steps/s per environment of an AsyncVectorEnv of `n` (it resets ended ones)."""
+def vector(scene: str, steps: int, n: int) -> float:
+    """Steps/s of all the environments of an AsyncVectorEnv of `n` together (it resets
+    ended ones)."""
     envs = gymnasium.vector.AsyncVectorEnv(
         [lambda: gymnasium.make(ENV_ID, scene=scene) for _ in range(n)]
     )
@@ -75,7 +76,8 @@ def main() -> None:
         ("episode alone (CrowdEpisode.step)", reference),
         ("CrowdNavEnv, default observation", single(args.scene, args.steps)),
         ("CrowdNavEnv, + lidar and path", single(args.scene, args.steps, lidar=True, path=True)),
-        ("AsyncVectorEnv of 2, per environment", vector(args.scene, args.steps // 2)),
+        ("AsyncVectorEnv of 1", vector(args.scene, args.steps, 1)),
+        ("AsyncVectorEnv of 2, both together", vector(args.scene, args.steps // 2, 2)),
     ]
     print(f"{args.scene}, {args.steps} steps of 0.1 s")
     print(f"| {'run':40s} | {'steps/s':>8s} | {'x episode':>9s} |")
