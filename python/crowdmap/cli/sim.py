@@ -60,6 +60,15 @@ def simulate_command(
             show_default=False,
         ),
     ] = None,
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            "--rerun",
+            help="Also write the run as a rerun recording (.rrd) to scrub through with "
+            "`rerun FILE`.",
+            show_default=False,
+        ),
+    ] = None,
     rosbag: Annotated[
         Path | None,
         typer.Option(
@@ -80,6 +89,10 @@ def simulate_command(
         from crowdmap.sim.render import check_animation_path
 
         check_animation_path(video, "--video")
+    if rerun is not None:
+        check_writable(rerun, "--rerun")
+        if rerun.suffix.lower() != ".rrd":
+            raise InputError(f"--rerun {rerun}: expected a .rrd file name")
     if rosbag is not None:
         check_writable(rosbag, "--rosbag", folder=True)
         if rosbag.exists():
@@ -110,6 +123,10 @@ def simulate_command(
         from crowdmap.sim.render import animate_run
 
         typer.echo(f"{animate_run(RunFile.load(path), video)}: animation")
+    if rerun is not None:
+        from crowdmap.rerun_log import log_run
+
+        typer.echo(f"{log_run(RunFile.load(path), rerun)}: rerun recording")
     if rosbag is not None:
         from crowdmap.datasets.rosbag import write_rosbag
 

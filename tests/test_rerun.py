@@ -1,0 +1,53 @@
+"""Rerun recordings: a run logged to .rrd reads back with rerun's own reader."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rerun")
+
+from _cli import crowdmap
+from crowdmap import CrowdMapper
+from crowdmap.rerun_log import RerunLog, summary
+from crowdmap.sim.scene import load_scene
+
+
+def test_every_layer_is_on_the_timeline(tmp_path: Path):
+    scene = load_scene("fountain")
+    rng = np.random.default_rng(0)
+    fm = (
+        CrowdMapper(extent=scene.bounds)
+        .fit(np.column_stack((rng.uniform(0, 50, (300, 2)), np.ones(300), np.zeros(300))))
+        .flow_map()
+    )
+    with RerunLog(tmp_path / "r.rrd", scene) as log:
+        log.flow_map(fm)
+        for k in range(4):
+            pose = np.array([10.0 + k, 10.0, 0.3])
+            log.step(
+                0.1 * k,
+                rng.uniform(0, 50, (5, 2)),
+                pose,
+                estimate=pose + 0.1,
+                particles=pose + rng.normal(0, 0.2, (50, 3)),
+                path=np.array([[10.0, 10.0], [20.0, 20.0]]),
+            )
+    rows = summary(tmp_path / "r.rrd")
+    for entity in ("/world/people", "/world/robot/true", "/world/robot/estimate",
+                   "/world/robot/particles", "/world/robot/path"):  # fmt: skip
+        assert rows[entity] == 4, entity
+    assert rows["/world/walls"] == 1 and rows["/world/obstacles"] == 1 and rows["/world/flow"] == 1
+
+
+def test_simulate_writes_a_recording(tmp_path: Path):
+    res = crowdmap("simulate", "canteen", "--duration", "2", "--out", tmp_path / "run.npz",
+                   "--rerun", tmp_path / "run.rrd")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert summary(tmp_path / "run.rrd")["/world/people"] == 21  # 0 s and 20 steps
+    bad = crowdmap(
+        "simulate", "canteen", "--out", tmp_path / "r2.npz", "--rerun", tmp_path / "x.txt"
+    )
+    assert bad.returncode == 2 and "--rerun" in bad.stderr and not (tmp_path / "r2.npz").exists()
