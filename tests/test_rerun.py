@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -51,3 +52,17 @@ def test_simulate_writes_a_recording(tmp_path: Path):
         "simulate", "canteen", "--out", tmp_path / "r2.npz", "--rerun", tmp_path / "x.txt"
     )
     assert bad.returncode == 2 and "--rerun" in bad.stderr and not (tmp_path / "r2.npz").exists()
+
+
+@pytest.mark.slow
+def test_experiment_navigation_records_the_first_run_of_each_combination(tmp_path: Path):
+    res = crowdmap("experiment", "navigation", "canteen", "--runs", "1", "--mapping-duration",
+                   "10", "--localizers", "ground-truth", "--planners", "astar-shortest",
+                   "--out", tmp_path / "nav", "--rerun", tmp_path / "nav.rrd")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    record = json.loads((tmp_path / "nav" / "result.json").read_text())["records"][0]
+    rows = summary(tmp_path / "nav.rrd")
+    steps = round(record["time"] / 0.1)
+    assert rows["/world/runs/ground-truth/astar-shortest/robot/true"] == steps
+    assert rows["/world/runs/ground-truth/astar-shortest/robot/path"] == steps
+    assert rows["/world/flow"] == 1

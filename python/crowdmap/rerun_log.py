@@ -12,6 +12,10 @@ Entity paths are under ``world/`` (world frame, metres)::
     world/robot/particles               points
     world/robot/path                    a line strip
 
+Several runs in one recording (`step`'s ``run``) put their people and robot under
+``world/runs/<run>/`` instead; ``crowdmap experiment navigation --rerun OUT.rrd`` logs the
+first run of every localizer/planner pair so (they share a task and a crowd seed).
+
 `log_run` replays a simulator run file (``crowdmap simulate ... --rerun OUT.rrd``). Open
 the file with ``rerun OUT.rrd``. rerun-sdk is an optional dependency (the ``rerun`` extra).
 """
@@ -25,12 +29,23 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
+from crowdmap._files import check_writable
+from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
 from crowdmap.sim.run import RunFile
 from crowdmap.sim.scene import Scene
 
 #: The timeline every step is logged on.
 TIMELINE = "sim_time"
+
+
+def check_recording_path(path: Path, option: str = "recording") -> Path:
+    """`path` if a ``.rrd`` file may be written there (before any work starts), else an
+    InputError naming `option`."""
+    check_writable(path, option)
+    if path.suffix.lower() != ".rrd":
+        raise InputError(f"{option} {path}: expected a .rrd file name")
+    return path
 
 
 class RerunLog:
@@ -82,6 +97,7 @@ class RerunLog:
         estimate: ArrayLike | None = None,
         particles: ArrayLike | None = None,
         path: ArrayLike | None = None,
+        run: str | None = None,
     ) -> None:
         """Log one step at `time` s.
 
@@ -97,11 +113,16 @@ class RerunLog:
             Shape (P, 3) or (P, 2): the filter's particles.
         path
             Shape (K, 2): the planned path.
+        run
+            Several runs in one recording (the same scene, each on the timeline from 0):
+            this run's people and robot go under ``world/runs/<run>/`` instead of
+            ``world/``.
         """
         rr = self._rr
         rec = self._rec
+        base = "world" if run is None else f"world/runs/{run}"
         rec.set_time(TIMELINE, duration=float(time))
-        rec.log("world/people", rr.Points2D(np.asarray(people)[:, :2], radii=0.25))
+        rec.log(f"{base}/people", rr.Points2D(np.asarray(people)[:, :2], radii=0.25))
         for name, pose, colour in (
             ("true", robot_pose, [220, 40, 40]),
             ("estimate", estimate, [40, 90, 220]),
@@ -109,17 +130,17 @@ class RerunLog:
             if pose is None:
                 continue
             x, y, theta = (float(v) for v in np.asarray(pose)[:3])
-            rec.log(f"world/robot/{name}", rr.Points2D([[x, y]], radii=0.2, colors=[colour]))
+            rec.log(f"{base}/robot/{name}", rr.Points2D([[x, y]], radii=0.2, colors=[colour]))
             heading = [[0.5 * math.cos(theta), 0.5 * math.sin(theta)]]
             rec.log(
-                f"world/robot/{name}/heading",
+                f"{base}/robot/{name}/heading",
                 rr.Arrows2D(origins=[[x, y]], vectors=heading, colors=[colour]),
             )
         if particles is not None:
             cloud = np.asarray(particles)[:, :2]
-            rec.log("world/robot/particles", rr.Points2D(cloud, radii=0.03, colors=[40, 90, 220]))
+            rec.log(f"{base}/robot/particles", rr.Points2D(cloud, radii=0.03, colors=[40, 90, 220]))
         if path is not None:
-            rec.log("world/robot/path", rr.LineStrips2D([np.asarray(path)[:, :2]]))
+            rec.log(f"{base}/robot/path", rr.LineStrips2D([np.asarray(path)[:, :2]]))
 
     def close(self) -> None:
         """Write everything out and close the file (with its footer)."""
@@ -158,11 +179,10 @@ def summary(path: str | PathLike[str]) -> dict[str, int]:
     from rerun.chunk import RrdReader
 
     out: dict[str, int] = {}
-    for line in str(RrdReader(Path(path)).store().summary()).splitlines():
-        entity, _, rest = line.partition(" rows=")
-        if rest:
-            out[entity] = int(rest.split()[0])
+    for chunk in RrdReader(Path(path)).stream():
+        entity = str(chunk.entity_path)
+        out[entity] = out.get(entity, 0) + int(chunk.num_rows)
     return out
 
 
-__all__ = ["TIMELINE", "RerunLog", "log_run", "summary"]
+__all__ = ["TIMELINE", "RerunLog", "check_recording_path", "log_run", "summary"]

@@ -172,6 +172,14 @@ def navigation_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"
     ),
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            "--rerun",
+            help="Also record the first run of every combination to this .rrd file (rerun).",
+            show_default=False,
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The navigation experiment (the paper's Table 2): localizers x planners."""
@@ -184,16 +192,40 @@ def navigation_command(
     )
 
     check_writable(out, "--out", folder=True)
+    if rerun is not None:
+        from crowdmap.rerun_log import check_recording_path
+
+        check_recording_path(rerun, "--rerun")
     scene = scene_from(name, scene_file)
     locs = parse_names(localizers, NAV_LOCALIZERS, "--localizers")
     plans = parse_names(planners, PLANNERS, "--planners")
     config = NavigationConfig(mapping_duration=mapping_duration)
     total = runs * len(locs) * len(plans)
+    log = None
+    if rerun is not None:
+        from crowdmap.rerun_log import RerunLog
+
+        log = RerunLog(rerun, scene)
     with tqdm(total=total, desc=f"navigating in {scene.name}", unit="run", disable=None) as bar:
         bar.set_postfix_str("mapping")
         flow_map, results = run_experiment(
-            scene, runs, locs, plans, seed, config, progress=lambda r: bar.update(1)
+            scene,
+            runs,
+            locs,
+            plans,
+            seed,
+            config,
+            progress=lambda r: bar.update(1),
+            on_step=None
+            if log is None
+            else lambda key, s: log.step(
+                s.time, s.people, s.truth, s.estimate, s.particles, s.path, run=key
+            ),
         )
+    if log is not None:
+        log.flow_map(flow_map)
+        log.close()
+        typer.echo(f"{rerun}: rerun recording of the first run of each combination")
     records = [r.record(with_paths=True) for r in results]
     summary = summarize(records)
     out.mkdir(parents=True, exist_ok=True)

@@ -90,9 +90,9 @@ def simulate_command(
 
         check_animation_path(video, "--video")
     if rerun is not None:
-        check_writable(rerun, "--rerun")
-        if rerun.suffix.lower() != ".rrd":
-            raise InputError(f"--rerun {rerun}: expected a .rrd file name")
+        from crowdmap.rerun_log import check_recording_path
+
+        check_recording_path(rerun, "--rerun")
     if rosbag is not None:
         check_writable(rosbag, "--rosbag", folder=True)
         if rosbag.exists():

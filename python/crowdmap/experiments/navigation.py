@@ -33,6 +33,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -270,6 +271,33 @@ class NavigationRun:
         }
 
 
+@dataclass(frozen=True)
+class NavigationStep:
+    """What one step of a navigation run shows, for a viewer (`run_navigation`'s
+    ``on_step``).
+
+    Attributes
+    ----------
+    time
+        Seconds since the start.
+    people : (N, 2)
+        The pedestrians (truth), world frame, m.
+    truth, estimate : (3,)
+        The true and the estimated pose (x, y, theta).
+    particles : (P, 3) or None
+        The particle filter's particles (None for a localizer without them).
+    path : (K, 2)
+        The path the robot follows, world frame, m.
+    """
+
+    time: float
+    people: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    estimate: NDArray[np.float64]
+    particles: NDArray[np.float64] | None
+    path: NDArray[np.float64]
+
+
 def scene_costmap(
     scene: Scene, flow_map: FlowMap | None, config: NavigationConfig | None = None
 ) -> Costmap:
@@ -389,8 +417,10 @@ def run_navigation(
     task: int,
     seed: int,
     config: NavigationConfig | None = None,
+    on_step: Callable[[NavigationStep], None] | None = None,
 ) -> NavigationRun:
-    """One navigation run (see the module docstring)."""
+    """One navigation run (see the module docstring); `on_step`, if given, sees every
+    step (`NavigationStep`), to record or show the run."""
     cfg = config or NavigationConfig()
     if localizer not in NAV_LOCALIZERS:
         raise InputError(
@@ -443,6 +473,11 @@ def run_navigation(
         truths.append(truth.robot_pose)
         estimates.append(estimate)
         people.append(truth.xy)
+        if on_step is not None:
+            cloud = getattr(getattr(loc, "filter", None), "particles", None)
+            on_step(
+                NavigationStep(obs.time, truth.xy, truth.robot_pose, estimate, cloud, follower.path)
+            )
         if truth.collisions:
             reason = f"collision-{truth.collisions[0]}"
             break
@@ -642,9 +677,11 @@ def run_experiment(
     config: NavigationConfig | None = None,
     flow_map: FlowMap | None = None,
     progress: Callable[[NavigationRun], None] | None = None,
+    on_step: Callable[[str, NavigationStep], None] | None = None,
 ) -> tuple[FlowMap, list[NavigationRun]]:
     """Every localizer x planner for `runs` (task, seed) pairs; the mapping run uses
-    seed ``seed + 1000`` unless `flow_map` is given."""
+    seed ``seed + 1000`` unless `flow_map` is given. `on_step` sees every step of the
+    first run of each combination, with its key ``"<localizer>/<planner>"``."""
     cfg = config or NavigationConfig()
     if runs < 1:
         raise InputError(f"runs: expected at least 1, got {runs}")
@@ -656,8 +693,11 @@ def run_experiment(
     for i in range(runs):
         for loc in localizers:
             for plan in planners:
+                watch = None
+                if on_step is not None and i == 0:
+                    watch = partial(on_step, f"{loc}/{plan}")
                 run = run_navigation(
-                    scene, flow_map, loc, plan, i % len(scene.robot.tasks), seed + i, cfg
+                    scene, flow_map, loc, plan, i % len(scene.robot.tasks), seed + i, cfg, watch
                 )
                 out.append(run)
                 if progress is not None:
