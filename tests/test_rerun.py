@@ -66,3 +66,17 @@ def test_experiment_navigation_records_the_first_run_of_each_combination(tmp_pat
     assert rows["/world/runs/ground-truth/astar-shortest/robot/true"] == steps
     assert rows["/world/runs/ground-truth/astar-shortest/robot/path"] == steps
     assert rows["/world/flow"] == 1
+
+
+@pytest.mark.slow
+def test_experiment_localization_records_every_method(tmp_path: Path):
+    res = crowdmap("experiment", "localization", "canteen", "--seeds", "1", "--duration", "3",
+                   "--mapping-duration", "10", "--out", tmp_path / "loc",
+                   "--rerun", tmp_path / "loc.rrd")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = summary(tmp_path / "loc.rrd")
+    assert rows["/world/runs/seed0/robot/true"] == 30
+    for method in ("odometry", "amcl", "crowd", "fused"):
+        assert rows[f"/world/runs/seed0/robot/{method}"] == 30, method
+    for method in ("amcl", "crowd", "fused"):  # the particle filters
+        assert rows[f"/world/runs/seed0/robot/{method}/particles"] == 30, method

@@ -142,6 +142,28 @@ class RerunLog:
         if path is not None:
             rec.log(f"{base}/robot/path", rr.LineStrips2D([np.asarray(path)[:, :2]]))
 
+    def estimate(
+        self,
+        time: float,
+        name: str,
+        pose: ArrayLike,
+        particles: ArrayLike | None = None,
+        run: str | None = None,
+    ) -> None:
+        """Log one more estimated pose at `time` s, as ``robot/<name>`` (with its
+        particles as ``robot/<name>/particles``), for runs with several localizers."""
+        rr = self._rr
+        rec = self._rec
+        base = "world" if run is None else f"world/runs/{run}"
+        rec.set_time(TIMELINE, duration=float(time))
+        x, y, theta = (float(v) for v in np.asarray(pose)[:3])
+        rec.log(f"{base}/robot/{name}", rr.Points2D([[x, y]], radii=0.2))
+        heading = [[0.5 * math.cos(theta), 0.5 * math.sin(theta)]]
+        rec.log(f"{base}/robot/{name}/heading", rr.Arrows2D(origins=[[x, y]], vectors=heading))
+        if particles is not None:
+            cloud = np.asarray(particles)[:, :2]
+            rec.log(f"{base}/robot/{name}/particles", rr.Points2D(cloud, radii=0.03))
+
     def close(self) -> None:
         """Write everything out and close the file (with its footer)."""
         self._rec.flush()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 from typing import Annotated, cast
 
@@ -98,6 +99,15 @@ def localization_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and result.")] = Path(
         "localization"
     ),
+    rerun: Annotated[
+        Path | None,
+        typer.Option(
+            "--rerun",
+            help="Also record every seed's run to this .rrd file (rerun): the people, the "
+            "true pose and each method's estimate and particles.",
+            show_default=False,
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The localization experiment (the paper's Table 1): odometry, AMCL, crowd, fused."""
@@ -105,6 +115,7 @@ def localization_command(
         METHODS,
         PAPER_MSE,
         LocalizationConfig,
+        LocalizationStep,
         run_localization,
         save_figures,
         summarize,
@@ -112,19 +123,42 @@ def localization_command(
     from crowdmap.experiments.mapping import MappingConfig, run_mapping
 
     check_writable(out, "--out", folder=True)
+    if rerun is not None:
+        from crowdmap.rerun_log import check_recording_path
+
+        check_recording_path(rerun, "--rerun")
     scene = scene_from(name, scene_file)
     config = LocalizationConfig(duration=duration, mapping_duration=mapping_duration)
     runs = []
+    log = None
+    if rerun is not None:
+        from crowdmap.rerun_log import RerunLog
+
+        log = RerunLog(rerun, scene)
+
+    def record(step: LocalizationStep, run: str) -> None:
+        assert log is not None
+        log.step(step.time, step.people, step.truth, run=run)
+        for method, pose in step.estimates.items():
+            log.estimate(step.time, method, pose, step.particles.get(method), run=run)
+
     with sim_progress(mapping_duration + seeds * duration, f"localizing in {scene.name}") as bar:
         # One map per scene (mapping seed + 1000), shared by every seed, as in reproduce.
         mapping = MappingConfig(mapping_duration=mapping_duration, testing_windows=0)
         flow_map = run_mapping(
             scene, seed + 1000, mapping, progress=lambda t: bar.update(1)
         ).robot_map
+        if log is not None:
+            log.flow_map(flow_map)
         for s in range(seed, seed + seeds):
+            watch = None if log is None else partial(record, run=f"seed{s}")
             runs.append(
-                run_localization(scene, s, config, flow_map, progress=lambda t: bar.update(1))
+                run_localization(
+                    scene, s, config, flow_map, progress=lambda t: bar.update(1), on_step=watch
+                )
             )
+    if log is not None:
+        log.close()
     summary = summarize(runs)
     out.mkdir(parents=True, exist_ok=True)
     seeds_text = f"{seeds} seed{'s' if seeds > 1 else ''}"

@@ -29,7 +29,13 @@ from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.flowmap import FlowMap
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.lidar_model import LikelihoodFieldModel
-from crowdmap.localization.localizer import METHODS, FilterConfig, Fusion, make_localizer
+from crowdmap.localization.localizer import (
+    METHODS,
+    FilterConfig,
+    Fusion,
+    ParticleLocalizer,
+    make_localizer,
+)
 from crowdmap.metrics import position_errors, trajectory_errors
 from crowdmap.sim.episode import CrowdEpisode, EpisodeConfig
 from crowdmap.sim.occupancy import occupancy_grid
@@ -78,14 +84,30 @@ class LocalizationRun:
         return position_errors(self.estimates[method], self.truth)
 
 
+@dataclass(frozen=True)
+class LocalizationStep:
+    """What one step of a localization run shows, for a viewer (`run_localization`'s
+    ``on_step``): the time s, the pedestrians (N, 2) and the true pose (3,), world frame,
+    and per method its estimate (3,) and, for the particle filters, its particles (P, 3).
+    """
+
+    time: float
+    people: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    estimates: dict[str, NDArray[np.float64]]
+    particles: dict[str, NDArray[np.float64]]
+
+
 def run_localization(
     scene: Scene,
     seed: int,
     config: LocalizationConfig | None = None,
     flow_map: FlowMap | None = None,
     progress: Callable[[float], None] | None = None,
+    on_step: Callable[[LocalizationStep], None] | None = None,
 ) -> LocalizationRun:
-    """One localization run (see the module docstring); `flow_map` skips the mapping run."""
+    """One localization run (see the module docstring); `flow_map` skips the mapping run;
+    `on_step`, if given, sees every step (`LocalizationStep`)."""
     cfg = config or LocalizationConfig()
     if flow_map is None:
         mapping = MappingConfig(
@@ -120,8 +142,16 @@ def run_localization(
     estimates: dict[str, list[NDArray[np.float64]]] = {m: [] for m in METHODS}
     for k in range(1, steps + 1):
         obs, truth = episode.step(patrol.command(truth.robot_pose))
-        for method, pose in drive.step(obs).estimates.items():
+        now = drive.step(obs).estimates
+        for method, pose in now.items():
             estimates[method].append(pose)
+        if on_step is not None:
+            clouds = {
+                m: loc.filter.particles
+                for m, loc in localizers.items()
+                if isinstance(loc, ParticleLocalizer)
+            }
+            on_step(LocalizationStep(obs.time, truth.xy, truth.robot_pose, now, clouds))
         times.append(obs.time)
         poses.append(truth.robot_pose)
         seen.append(obs.track_ids.size)
