@@ -130,3 +130,17 @@ def test_bad_bags_name_the_problem(tmp_path: Path, episode):
         write_rosbag(bag, e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"])
     res = crowdmap("map", tmp_path / "nosuch", "--format", "rosbag", "--out", tmp_path / "m.npz")
     assert res.returncode == 2 and "no such file" in res.stderr
+
+
+def test_a_truncated_bag_is_one_line(tmp_path: Path, episode):
+    e = episode
+    for storage in ("sqlite3", "mcap"):
+        bag = write_rosbag(
+            tmp_path / storage, e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"], storage
+        )
+        data = next(f for f in bag.iterdir() if f.suffix in (".db3", ".mcap"))
+        data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+        res = crowdmap("map", bag, "--format", "rosbag", "--out", tmp_path / "m.npz")
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+        assert "Traceback" not in res.stderr and str(bag) in res.stderr
+        assert not (tmp_path / "m.npz").exists()

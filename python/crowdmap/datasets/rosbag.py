@@ -111,7 +111,8 @@ def read_rosbag(
         the topics it has), a topic of another type, people in a frame it cannot place,
         or a message with a non-finite position.
     """
-    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2 import Reader, ReaderError
+    from rosbags.serde import SerdeError
 
     p = Path(path)
     if not p.exists():
@@ -130,7 +131,7 @@ def read_rosbag(
         odo_rows: list[tuple[float, float, float, float]] = []
         odo_frames: tuple[str, str] | None = None
         groups: list[tuple[float, str, list[tuple[str, float, float]]]] = []
-        for conn, stamp, raw in reader.messages(connections=wanted):
+        for conn, stamp, raw in _messages(p, reader, wanted, (ReaderError, SerdeError)):
             msg = store.deserialize_cdr(raw, conn.msgtype)
             t = stamp * 1e-9
             if conn.topic == odom:
@@ -160,6 +161,16 @@ def read_rosbag(
         odometry,
         odo_frames[0] if odo_frames else groups[0][1],
     )
+
+
+def _messages(
+    p: Path, reader: Any, wanted: list[Any], errors: tuple[type[BaseException], ...]
+) -> Any:
+    """The bag's messages on `wanted`, a damaged one as an InputError naming the bag."""
+    try:
+        yield from reader.messages(connections=wanted)
+    except errors as exc:
+        raise file_error(p, None, f"damaged bag ({exc})") from None
 
 
 def _topic(
