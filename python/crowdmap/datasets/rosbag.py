@@ -193,10 +193,13 @@ def _topic(
         return found[0]
     if not found and not required:
         return None
-    option = "--people-topic" if what == "people" else "--odometry-topic"
+    argument = f"{what}_topic"
     reason = "no topic" if not found else f"{len(found)} topics"
     raise file_error(
-        p, None, f"{reason} of {what} type {' or '.join(types)}; give {option} (topics: {have})"
+        p,
+        None,
+        f"{reason} of {what} type {' or '.join(types)} (topics: {have}); "
+        f"read_rosbag's {argument} names one",
     )
 
 
