@@ -130,6 +130,14 @@ def test_bad_bags_name_the_problem(tmp_path: Path, episode):
         write_rosbag(bag, e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"])
     res = crowdmap("map", tmp_path / "nosuch", "--format", "rosbag", "--out", tmp_path / "m.npz")
     assert res.returncode == 2 and "no such file" in res.stderr
+    # the CLI names topics; they are refused for other formats
+    args = ("map", bag, "--format", "rosbag", "--out", tmp_path / "m.npz")
+    res = crowdmap(*args, "--people-topic", "/people")
+    assert res.returncode == 2 and "no topic '/people'; the bag has /odom" in res.stderr
+    res = crowdmap(*args, "--people-topic", "/tracked_persons", "--odometry-topic", "/odom")
+    assert res.returncode == 0, res.stderr
+    res = crowdmap("map", bag, "--people-topic", "/people", "--out", tmp_path / "m2.npz")
+    assert res.returncode == 2 and "topics are for the rosbag format" in res.stderr
 
 
 def test_a_truncated_bag_is_one_line(tmp_path: Path, episode):

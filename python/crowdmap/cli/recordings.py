@@ -63,9 +63,32 @@ FrameRateOpt = Annotated[
 ]
 
 
-def _load_tracks(paths: list[Path], fmt: str, frame_rate: float | None) -> list[Tracks]:
+PeopleTopicOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--people-topic",
+        help="rosbag: the tracked people's topic (default: the bag's only one).",
+        show_default=False,
+    ),
+]
+OdometryTopicOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--odometry-topic",
+        help="rosbag: the odometry topic (default: the bag's only one).",
+        show_default=False,
+    ),
+]
+
+
+def _load_tracks(
+    paths: list[Path],
+    fmt: str,
+    frame_rate: float | None,
+    topics: tuple[str | None, str | None] = (None, None),
+) -> list[Tracks]:
     return [
-        read_tracks(p, fmt, frame_rate)
+        read_tracks(p, fmt, frame_rate, *topics)
         for p in tqdm(paths, desc="reading", unit="file", disable=None, leave=False)
     ]
 
@@ -77,6 +100,8 @@ def map_command(
     ),
     fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
+    people_topic: PeopleTopicOpt = None,
+    odometry_topic: OdometryTopicOpt = None,
     dt: Annotated[float, typer.Option("--dt", help="Observation window Δt, s.")] = 1.0,
     stride: Annotated[
         float | None,
@@ -188,7 +213,7 @@ def map_command(
         borrow_neighbours=borrow_neighbours,
     )
     if data:
-        all_tracks = _load_tracks(data, fmt.value, frame_rate)
+        all_tracks = _load_tracks(data, fmt.value, frame_rate, (people_topic, odometry_topic))
     else:
         all_tracks = [two_lane_corridor(seed=seed)]
         typer.echo(f"no DATA given: mapping a {all_tracks[0].source}")
@@ -234,6 +259,8 @@ def evaluate_map_command(
     data: DataArg = None,
     fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
+    people_topic: PeopleTopicOpt = None,
+    odometry_topic: OdometryTopicOpt = None,
     start: Annotated[
         float | None,
         typer.Option(
@@ -268,7 +295,7 @@ def evaluate_map_command(
     obs = np.concatenate(
         [
             observations_from_tracks(t, dt=dt, start=start)
-            for t in _load_tracks(data, fmt.value, frame_rate)
+            for t in _load_tracks(data, fmt.value, frame_rate, (people_topic, odometry_topic))
         ]
     )
     score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt)
@@ -296,6 +323,8 @@ def replay_localize_command(
     map_path: Annotated[Path, typer.Option("--map", help="Flow map built before --from (.npz).")],
     fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
+    people_topic: PeopleTopicOpt = None,
+    odometry_topic: OdometryTopicOpt = None,
     start: Annotated[
         float,
         typer.Option(
@@ -318,7 +347,7 @@ def replay_localize_command(
     """Localize a virtual robot walking a recorded pedestrian's path, from the crowd alone."""
     from crowdmap.experiments.replay import replay_localize
 
-    tracks = read_tracks(data, fmt.value, frame_rate)
+    tracks = read_tracks(data, fmt.value, frame_rate, people_topic, odometry_topic)
     flow_map = FlowMap.load(map_path)
     if track != "auto" and not track.isdigit():
         raise InputError(f"--track: expected a pedestrian id or auto, got {track!r}")
