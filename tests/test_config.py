@@ -105,5 +105,8 @@ def test_cross_field_checks_keep_their_own_messages() -> None:
     # the sweep's localization runs on the mapping experiment's map
     with pytest.raises(InputError, match=r"^localization\.mapping_duration: expected mapping"):
         ReproduceConfig(mapping=MappingConfig(mapping_duration=60.0))
+    with pytest.raises(InputError, match=r"^localization\.episode: expected mapping"):
+        fast = EpisodeConfig(engine=EngineConfig(dt=0.2))
+        ReproduceConfig(localization=LocalizationConfig(episode=fast))
     with pytest.raises(InputError, match=r"^mapping\.route: expected None"):
         ReproduceConfig(mapping=MappingConfig(route=((0.0, 0.0), (1.0, 1.0))))

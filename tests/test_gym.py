@@ -148,3 +148,13 @@ def test_a_policy_runs_as_a_navigation_run_beside_the_planners():
     np.testing.assert_array_equal(planned.truth[0], run.truth[0])
     table = summarize([run.record(), planned.record()])
     assert set(table) == {"ground-truth/policy", "ground-truth/astar-shortest"}
+
+
+def test_a_localizer_reporting_nan_ends_the_episode_and_the_observation_stays_valid():
+    env = CrowdNavEnv("canteen", localizer="amcl")
+    env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(2, np.float32))
+    env._loc.filter.particles[:] = np.nan  # type: ignore[union-attr]  # a broken filter
+    obs, _, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+    assert terminated and not truncated and info["outcome"] == "localizer failed"
+    assert env.observation_space.contains(obs)

@@ -80,3 +80,13 @@ def test_experiment_localization_records_every_method(tmp_path: Path):
         assert rows[f"/world/runs/seed0/robot/{method}"] == 30, method
     for method in ("amcl", "crowd", "fused"):  # the particle filters
         assert rows[f"/world/runs/seed0/robot/{method}/particles"] == 30, method
+
+
+def test_a_failed_run_leaves_no_recording(tmp_path: Path):
+    with (
+        pytest.raises(RuntimeError, match="run failed"),
+        RerunLog(tmp_path / "r.rrd", load_scene("canteen")) as log,
+    ):
+        log.step(0.0, np.zeros((1, 2)), np.zeros(3))
+        raise RuntimeError("run failed")
+    assert list(tmp_path.iterdir()) == []

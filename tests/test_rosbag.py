@@ -152,3 +152,16 @@ def test_a_truncated_bag_is_one_line(tmp_path: Path, episode):
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert "Traceback" not in res.stderr and str(bag) in res.stderr
         assert not (tmp_path / "m.npz").exists()
+
+
+def test_a_failed_write_leaves_no_bag(tmp_path: Path, episode, monkeypatch):
+    import crowdmap.datasets.rosbag as module
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(module, "_write_messages", broken)
+    e = episode
+    with pytest.raises(OSError, match="disk full"):
+        write_rosbag(tmp_path / "bag", e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"])
+    assert list(tmp_path.iterdir()) == []

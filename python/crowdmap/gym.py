@@ -15,9 +15,10 @@ loop (`crowdmap.experiments.drive.Drive`), with the navigation experiment's rule
   clipped to the robot's speed. The robot's reactive layer (ORCA by default,
   ``config.episode.engine.robot``; ``"dummy"`` hands the policy the raw drive) and its
   differential drive then do what they can.
-- **Observation** (a `gymnasium.spaces.Dict`, float32, everything the robot could know,
-  nothing it could not): ``pose``, the localizer's estimate (x m, y m, theta rad, world
-  frame); ``position_std``, its position uncertainty, m (0 for ``ground-truth``);
+- **Observation** (a `gymnasium.spaces.Dict` of float32 boxes and an int8 mask; everything
+  the robot could know, nothing it could not): ``pose``, the localizer's estimate (x m,
+  y m, theta rad, world frame); ``position_std``, its position uncertainty, m (0 for
+  ``ground-truth``);
   ``goal``, the goal in the estimated robot frame, m; ``velocity``, the odometry's
   (forward m/s, turn rad/s) over the last step; ``people``, the ``max_people`` nearest
   tracked people in the robot frame, m, zero-padded, with ``people_mask`` (1 where a slot
@@ -29,7 +30,9 @@ loop (`crowdmap.experiments.drive.Drive`), with the navigation experiment's rule
   heading, the mean velocity (vx, vy) m/s of each cell's strongest mode, in the robot
   frame (0 where the map has none).
 - **Termination**: the true position within ``config.goal_tolerance`` of the goal
-  (``info["outcome"] == "goal"``) or a collision (``"collision-pedestrian"``, ...);
+  (``info["outcome"] == "goal"``), a collision (``"collision-pedestrian"``, ...) or a
+  localizer that reports a non-finite pose or uncertainty (``"localizer failed"``; the
+  observation keeps its last finite estimate);
   **truncation**: the navigation experiment's timeout, ``max(config.min_timeout,
   config.timeout_per_metre x the start-goal distance)`` (``"timeout"``).
 - **Reward**: the sum of the terms in ``info["reward_terms"]`` (weights `RewardWeights`):
@@ -288,9 +291,11 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
             a = a * (speed / norm)
         obs, truth = self._episode.step(a)
         dt = self._episode.dt
-        self._estimate = self._drive.step(obs, true_pose=truth.robot_pose).estimates[
-            self.localizer_name
-        ]
+        estimate = self._drive.step(obs, true_pose=truth.robot_pose).estimates[self.localizer_name]
+        std = 0.0 if self._loc is None else position_std(self._loc.estimate.covariance)
+        broken = not (np.all(np.isfinite(estimate)) and math.isfinite(std))
+        if not broken:  # a broken localizer's last finite estimate stays in the observation
+            self._estimate = estimate
         inc = world_to_robot(obs.odometry[None, :2], self._last_odometry)[0]
         turn = math.remainder(float(obs.odometry[2] - self._last_odometry[2]), math.tau)
         self._velocity = np.array([inc[0] / dt, turn / dt])
@@ -306,7 +311,9 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         }
         self._distance = distance
         outcome = None
-        if truth.collisions:
+        if broken:  # as in the navigation experiment: the run ends, recorded
+            outcome = "localizer failed"
+        elif truth.collisions:
             outcome = f"collision-{truth.collisions[0]}"
             terms["collision"] = w.collision
         elif distance <= self.config.goal_tolerance:
@@ -389,10 +396,11 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         people[: near.size] = obs.track_xy[near]
         mask[: near.size] = 1
         span = self._span
+        reach = 3 * span  # the goal's and the path's bounds
         out: dict[str, NDArray[Any]] = {
             "pose": np.array([est[0], est[1], math.remainder(float(est[2]), math.tau)], f32),
             "position_std": np.array([min(std, span) if math.isfinite(std) else span], f32),
-            "goal": world_to_robot(self.goal[None, :], est)[0].astype(f32),
+            "goal": np.clip(world_to_robot(self.goal[None, :], est)[0], -reach, reach).astype(f32),
             "velocity": np.clip(self._velocity, -10.0, 10.0).astype(f32),
             "people": np.clip(people, -span, span),
             "people_mask": mask,
@@ -401,7 +409,7 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         if self._lidar:
             out["scan"] = obs.lidar.astype(f32)
         if self._route is not None:
-            out["path"] = self._path_ahead(est).astype(f32)
+            out["path"] = np.clip(self._path_ahead(est), -reach, reach).astype(f32)
         if self._flow:
             out["flow"] = self._flow_around(est).astype(f32)
         return out

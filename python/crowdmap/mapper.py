@@ -1040,7 +1040,7 @@ def _borrowed(modes: list[Any], cell_count: NDArray[np.int64]) -> list[Any]:
     of its busiest 8-neighbour with modes (see `CrowdMapper`'s ``borrow_neighbours``);
     new arrays, the inputs are not changed."""
     rows, cols = cell_count.shape
-    has = modes[3][..., 0] > 0  # count of the first mode: the cell has modes
+    has = ~np.isnan(modes[0][..., 0])  # a first direction: the cell has modes (as n_modes)
     best = np.full((rows, cols), -1, dtype=np.int64)
     source = np.zeros((rows, cols, 2), dtype=np.int64)
     r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")

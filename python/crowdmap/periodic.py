@@ -7,7 +7,8 @@ histogram over the period's phase: the period (a day, by default) is cut into `b
 equal bins, every observation is fed to the mapper of its bin (time modulo the period),
 and the map for a time is the map of that time's bin. A bin's mapper is an ordinary
 `CrowdMapper` with the options given, so forgetting (``half_life``) and every other
-option apply within a bin: a half-life of a week then lets last month's Mondays fade.
+option apply within a bin: with a weekly period (604,800 s, bins of an hour), a half-life
+of a few weeks lets last month's Monday mornings fade.
 
 The map file records which bin it is (``meta["periodic"]``: the period, the number of bins,
 the bin, and its start and end within the period, s; the end may pass the period when

@@ -23,12 +23,14 @@ the file with ``rerun OUT.rrd``. rerun-sdk is an optional dependency (the ``reru
 from __future__ import annotations
 
 import math
+import os
 from os import PathLike
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from crowdmap._extras import require
 from crowdmap._files import check_writable
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
@@ -42,6 +44,7 @@ TIMELINE = "sim_time"
 def check_recording_path(path: Path, option: str = "recording") -> Path:
     """`path` if a ``.rrd`` file may be written there (before any work starts), else an
     InputError naming `option`."""
+    require("rerun", "rerun")
     check_writable(path, option)
     if path.suffix.lower() != ".rrd":
         raise InputError(f"{option} {path}: expected a .rrd file name")
@@ -64,12 +67,16 @@ class RerunLog:
     def __init__(
         self, path: str | PathLike[str], scene: Scene, application: str = "crowdmap"
     ) -> None:
-        import rerun as rr
+        rr = require("rerun", "rerun")
 
         self._rr = rr
         self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # written beside under another name, renamed when closed: a run that fails or is
+        # interrupted leaves no half-written recording (see `abort`)
+        self._partial = self.path.with_name(f".{self.path.name}.partial")
         self._rec = rr.RecordingStream(application)
-        self._rec.save(self.path)
+        self._rec.save(self._partial)
         walls = [np.asarray(w, dtype=np.float32) for w in scene.walls]
         if walls:
             self._rec.log("world/walls", rr.LineStrips2D(walls, colors=[90, 90, 90]), static=True)
@@ -165,15 +172,24 @@ class RerunLog:
             rec.log(f"{base}/robot/{name}/particles", rr.Points2D(cloud, radii=0.03))
 
     def close(self) -> None:
-        """Write everything out and close the file (with its footer)."""
+        """Write everything out and close the file (with its footer) under its name."""
         self._rec.flush()
         self._rec.disconnect()
+        os.replace(self._partial, self.path)
+
+    def abort(self) -> None:
+        """Stop recording and remove what was written."""
+        self._rec.disconnect()
+        self._partial.unlink(missing_ok=True)
 
     def __enter__(self) -> RerunLog:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, kind: type[BaseException] | None, *rest: object) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def log_run(run: RunFile, path: str | PathLike[str], every: float = 0.1) -> Path:

@@ -142,21 +142,28 @@ def localization_command(
         for method, pose in step.estimates.items():
             log.estimate(step.time, method, pose, step.particles.get(method), run=run)
 
-    with sim_progress(mapping_duration + seeds * duration, f"localizing in {scene.name}") as bar:
-        # One map per scene (mapping seed + 1000), shared by every seed, as in reproduce.
-        mapping = MappingConfig(mapping_duration=mapping_duration, testing_windows=0)
-        flow_map = run_mapping(
-            scene, seed + 1000, mapping, progress=lambda t: bar.update(1)
-        ).robot_map
-        if log is not None:
-            log.flow_map(flow_map)
-        for s in range(seed, seed + seeds):
-            watch = None if log is None else partial(record, run=f"seed{s}")
-            runs.append(
-                run_localization(
-                    scene, s, config, flow_map, progress=lambda t: bar.update(1), on_step=watch
+    try:  # an interrupted or failed run leaves no half-written recording
+        with sim_progress(
+            mapping_duration + seeds * duration, f"localizing in {scene.name}"
+        ) as bar:
+            # One map per scene (mapping seed + 1000), shared by every seed, as in reproduce.
+            mapping = MappingConfig(mapping_duration=mapping_duration, testing_windows=0)
+            flow_map = run_mapping(
+                scene, seed + 1000, mapping, progress=lambda t: bar.update(1)
+            ).robot_map
+            if log is not None:
+                log.flow_map(flow_map)
+            for s in range(seed, seed + seeds):
+                watch = None if log is None else partial(record, run=f"seed{s}")
+                runs.append(
+                    run_localization(
+                        scene, s, config, flow_map, progress=lambda t: bar.update(1), on_step=watch
+                    )
                 )
-            )
+    except BaseException:
+        if log is not None:
+            log.abort()
+        raise
     if log is not None:
         log.close()
     summary = summarize(runs)
@@ -240,22 +247,27 @@ def navigation_command(
         from crowdmap.rerun_log import RerunLog
 
         log = RerunLog(rerun, scene)
-    with tqdm(total=total, desc=f"navigating in {scene.name}", unit="run", disable=None) as bar:
-        bar.set_postfix_str("mapping")
-        flow_map, results = run_experiment(
-            scene,
-            runs,
-            locs,
-            plans,
-            seed,
-            config,
-            progress=lambda r: bar.update(1),
-            on_step=None
-            if log is None
-            else lambda key, s: log.step(
-                s.time, s.people, s.truth, s.estimate, s.particles, s.path, run=key
-            ),
-        )
+    try:  # an interrupted or failed run leaves no half-written recording
+        with tqdm(total=total, desc=f"navigating in {scene.name}", unit="run", disable=None) as bar:
+            bar.set_postfix_str("mapping")
+            flow_map, results = run_experiment(
+                scene,
+                runs,
+                locs,
+                plans,
+                seed,
+                config,
+                progress=lambda r: bar.update(1),
+                on_step=None
+                if log is None
+                else lambda key, s: log.step(
+                    s.time, s.people, s.truth, s.estimate, s.particles, s.path, run=key
+                ),
+            )
+    except BaseException:
+        if log is not None:
+            log.abort()
+        raise
     if log is not None:
         log.flow_map(flow_map)
         log.close()

@@ -94,6 +94,9 @@ def simulate_command(
 
         check_recording_path(rerun, "--rerun")
     if rosbag is not None:
+        from crowdmap._extras import require
+
+        require("rosbags", "ros")
         check_writable(rosbag, "--rosbag", folder=True)
         if rosbag.exists():
             raise InputError(f"--rosbag {rosbag}: exists; a bag is written into a new folder")

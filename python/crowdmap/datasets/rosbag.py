@@ -10,11 +10,14 @@ file) without a ROS install:
 - odometry from ``nav_msgs/msg/Odometry``: the pose (x, y, yaw) of ``child_frame_id``
   (the robot) in ``header.frame_id`` (the odometry frame).
 
-People are returned in the odometry frame. Trackers publish them either there (or in a
-fixed frame that the odometry shares, ``odom`` or ``map``) or in the robot's frame
-(``base_link``); the latter are moved into the odometry frame with the odometry pose
-interpolated at each message's time. Other frames would need tf, which is not read: the
-reader refuses them, naming the frame. Times are seconds from the first message read.
+People are returned in the odometry frame. Trackers publish them either there or in the
+robot's frame (the odometry's ``child_frame_id``, ``base_link``); the latter are moved into
+the odometry frame with the odometry pose interpolated at each message's time (people
+outside the odometry's time span are refused). Other frames would need tf, which is not
+read: the reader refuses them, naming the frame. A bag without odometry is read in its
+people's own frame, which must be one fixed frame (not ``base_link`` or
+``base_footprint``). Times are the bag's receive times, in seconds from the first message
+read.
 
 `write_rosbag` writes the same message types (people as ``TrackedPersons`` in the robot
 frame, as a tracker on the robot would), so a crowdmap run opens in ROS tools
@@ -24,6 +27,9 @@ frame, as a tracker on the robot would), so a crowdmap run opens in ROS tools
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -32,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crowdmap._extras import require
 from crowdmap.errors import InputError, file_error
 from crowdmap.geometry import robot_to_world, wrap_angle
 from crowdmap.tracks import Tracks
@@ -39,6 +46,8 @@ from crowdmap.tracks import Tracks
 PEOPLE = "people_msgs/msg/People"
 TRACKED_PERSONS = "spencer_tracking_msgs/msg/TrackedPersons"
 ODOMETRY = "nav_msgs/msg/Odometry"
+#: Frames that move with the robot (REP 105): people there need odometry to be placed.
+ROBOT_FRAMES = ("base_link", "base_footprint")
 
 #: The tracker messages' definitions (ROS 2 versions of people_msgs and spencer_tracking_msgs).
 _DEFINITIONS = {
@@ -58,6 +67,7 @@ _DEFINITIONS = {
 
 def typestore() -> Any:
     """A ROS 2 Humble typestore with the tracker messages registered."""
+    require("rosbags", "ros")
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_HUMBLE)
@@ -111,6 +121,7 @@ def read_rosbag(
         the topics it has), a topic of another type, people in a frame it cannot place,
         or a message with a non-finite position.
     """
+    require("rosbags", "ros")
     from rosbags.rosbag2 import Reader, ReaderError
     from rosbags.serde import SerdeError
 
@@ -132,8 +143,13 @@ def read_rosbag(
         odo_frames: tuple[str, str] | None = None
         groups: list[tuple[float, str, list[tuple[str, float, float]]]] = []
         for conn, stamp, raw in _messages(p, reader, wanted, (ReaderError, SerdeError)):
-            msg = store.deserialize_cdr(raw, conn.msgtype)
             t = stamp * 1e-9
+            try:
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+            except SerdeError as exc:
+                raise file_error(
+                    p, None, f"{conn.topic}: damaged message at {t:g} s ({exc})"
+                ) from None
             if conn.topic == odom:
                 q = msg.pose.pose.orientation
                 yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
@@ -154,7 +170,7 @@ def read_rosbag(
     if not groups:
         raise file_error(p, None, f"{people}: no messages")
     odometry = np.array(odo_rows, dtype=np.float64).reshape(-1, 4)
-    t0 = min(groups[0][0], odometry[0, 0] if len(odometry) else math.inf)
+    t0 = min(min(g[0] for g in groups), odometry[:, 0].min() if len(odometry) else math.inf)
     odometry[:, 0] -= t0
     return BagRecording(
         _tracks(p, people, groups, t0, odometry, odo_frames),
@@ -213,6 +229,7 @@ def _tracks(
 ) -> Tracks:
     """The people of every message as Tracks in the odometry frame."""
     names: dict[str, int] = {}
+    first_frame = groups[0][1]
     ids: list[int] = []
     ts: list[float] = []
     xys: list[NDArray[np.float64]] = []
@@ -223,13 +240,30 @@ def _tracks(
         if not np.all(np.isfinite(xy)):
             raise file_error(p, None, f"{topic}: a person's position is not finite at {t - t0:g} s")
         if frames is not None and frame == frames[1]:
+            if not odometry[0, 0] - 1e-6 <= t - t0 <= odometry[-1, 0] + 1e-6:
+                raise file_error(
+                    p, None, f"{topic}: people at {t - t0:g} s, outside the odometry's time span"
+                )
             xy = robot_to_world(xy, _pose_at(odometry, t - t0))
-        elif frames is not None and frame not in (frames[0], "map", "odom", "world"):
+        elif frames is not None and frame != frames[0]:
             raise file_error(
                 p,
                 None,
                 f"{topic}: people in frame {frame!r}; expected the odometry frame "
                 f"{frames[0]!r} or the robot's {frames[1]!r} (tf is not read)",
+            )
+        elif frames is None and frame != first_frame:
+            raise file_error(
+                p,
+                None,
+                f"{topic}: people in frames {first_frame!r} and {frame!r}, and no odometry "
+                "to relate them (tf is not read)",
+            )
+        elif frames is None and frame in ROBOT_FRAMES:
+            raise file_error(
+                p,
+                None,
+                f"{topic}: people in the robot frame {frame!r} need an odometry topic to be placed",
             )
         ids.extend(names.setdefault(n, len(names)) for n, _, _ in items)
         ts.extend([t - t0] * len(items))
@@ -292,7 +326,8 @@ def write_rosbag(
     Path
         The bag folder.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    require("rosbags", "ros")
+    from rosbags.rosbag2 import StoragePlugin
 
     plugins = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
     if storage not in plugins:
@@ -308,6 +343,34 @@ def write_rosbag(
     if len(t) != len(odo) or not (len(pt) == len(pid) == len(pxy)):
         raise InputError("write_rosbag: time/odometry and the people arrays need equal lengths")
     store = typestore()
+    topics = (people_topic, odometry_topic)
+    # written in a temporary folder beside, moved to `p` when complete: a failure leaves
+    # no half-written bag (and no folder that would block the next try)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(dir=p.parent, prefix=f".{p.name}."))
+    try:
+        _write_messages(scratch / p.name, plugins[storage], store, t, odo, pt, pid, pxy, topics)
+        os.replace(scratch / p.name, p)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return p
+
+
+def _write_messages(
+    p: Path,
+    plugin: Any,
+    store: Any,
+    t: NDArray[np.float64],
+    odo: NDArray[np.float64],
+    pt: NDArray[np.float64],
+    pid: NDArray[np.int64],
+    pxy: NDArray[np.float64],
+    topics: tuple[str, str],
+) -> None:
+    """The messages of `write_rosbag` into a new bag at `p`."""
+    from rosbags.rosbag2 import Writer
+
+    people_topic, odometry_topic = topics
     types = store.types
     header, stamp_type = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
     geo = {k: types[f"geometry_msgs/msg/{k}"] for k in (
@@ -337,7 +400,7 @@ def write_rosbag(
     odometry_type = types[ODOMETRY]
     person, persons = types["spencer_tracking_msgs/msg/TrackedPerson"], types[TRACKED_PERSONS]
     duration = types["builtin_interfaces/msg/Duration"]
-    with Writer(p, version=9, storage_plugin=plugins[storage]) as writer:
+    with Writer(p, version=9, storage_plugin=plugin) as writer:
         c_odo = writer.add_connection(odometry_topic, ODOMETRY, typestore=store)
         c_people = writer.add_connection(people_topic, TRACKED_PERSONS, typestore=store)
         for k in range(len(t)):
@@ -364,7 +427,6 @@ def write_rosbag(
             ]
             msg = persons(header=header(stamp=stamp(when), frame_id="base_link"), tracks=tracks)
             writer.write(c_people, round(when * 1e9), store.serialize_cdr(msg, TRACKED_PERSONS))
-    return p
 
 
 __all__ = [

@@ -50,6 +50,7 @@ from crowdmap._config import (
     Share,
     settings,
 )
+from crowdmap._extras import require
 from crowdmap._files import save_figure
 from crowdmap.errors import InputError
 from crowdmap.experiments import MAPPING_DURATION
@@ -586,6 +587,7 @@ def run_policy(
         With the metrics of `run_navigation` (``planned_length`` NaN, ``replans`` and the
         lost-robot measures 0: the policy does its own) and an empty plan.
     """
+    require("gymnasium", "gym")
     from crowdmap.gym import CrowdNavEnv
 
     cfg = config or NavigationConfig()

@@ -108,6 +108,11 @@ class ReproduceConfig:
             raise InputError(
                 "mapping.route: expected None (the sweep maps each scene along its patrol)"
             )
+        if self.localization.episode != self.mapping.episode:
+            raise InputError(
+                "localization.episode: expected mapping.episode's settings: the sweep's "
+                "localization runs use the map the mapping experiment built"
+            )
         if self.localization.mapping_duration != self.mapping.mapping_duration:
             raise InputError(
                 "localization.mapping_duration: expected mapping.mapping_duration "
