@@ -165,3 +165,39 @@ def test_a_failed_write_leaves_no_bag(tmp_path: Path, episode, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         write_rosbag(tmp_path / "bag", e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_laser_scans_are_read_with_their_angles(tmp_path: Path):
+    from rosbags.rosbag2 import Writer
+
+    store = typestore()
+    types = store.types
+    path = _bag_with(tmp_path, "map")  # one People message at 1 s
+    scans = tmp_path / "scans"
+    with Writer(scans, version=9) as writer:
+        people = writer.add_connection("/people", "people_msgs/msg/People", typestore=store)
+        laser = writer.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=store)
+        from rosbags.rosbag2 import Reader
+
+        with Reader(path) as reader:  # copy the People message
+            for _, stamp, raw in reader.messages():
+                writer.write(people, stamp, raw)
+        for k in range(3):
+            stamp = types["builtin_interfaces/msg/Time"](sec=1, nanosec=k * 100_000_000)
+            msg = types["sensor_msgs/msg/LaserScan"](
+                header=types["std_msgs/msg/Header"](stamp=stamp, frame_id="base_laser"),
+                angle_min=-1.0, angle_max=1.0, angle_increment=0.5, time_increment=0.0,
+                scan_time=0.1, range_min=0.1, range_max=10.0,
+                ranges=np.array([1.0, 2.0, 50.0, np.inf, 0.05], dtype=np.float32),
+                intensities=np.zeros(5, dtype=np.float32),
+            )  # fmt: skip
+            writer.write(
+                laser, 10**9 + k * 10**8, store.serialize_cdr(msg, "sensor_msgs/msg/LaserScan")
+            )
+    rec = read_rosbag(scans)
+    np.testing.assert_allclose(rec.scan_time, [0.0, 0.1, 0.2], atol=1e-9)
+    np.testing.assert_allclose(rec.scan_angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
+    assert rec.scans.shape == (3, 5)
+    np.testing.assert_array_equal(np.isnan(rec.scans[0]), [False, False, True, True, True])
+    assert rec.scans[0, 1] == pytest.approx(2.0)
+    assert len(read_rosbag(_bag_with(tmp_path / "x", "map")).scans) == 0  # no scan topic

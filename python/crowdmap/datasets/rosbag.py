@@ -8,7 +8,9 @@ file) without a ROS install:
   ``spencer_tracking_msgs/msg/TrackedPersons`` (``track_id``); their definitions are
   registered from text;
 - odometry from ``nav_msgs/msg/Odometry``: the pose (x, y, yaw) of ``child_frame_id``
-  (the robot) in ``header.frame_id`` (the odometry frame).
+  (the robot) in ``header.frame_id`` (the odometry frame);
+- laser scans from ``sensor_msgs/msg/LaserScan``: ranges and beam angles in the scanner's
+  frame (beams outside [range_min, range_max] as NaN).
 
 People are returned in the odometry frame. Trackers publish them either there or in the
 robot's frame (the odometry's ``child_frame_id``, ``base_link``); the latter are moved into
@@ -46,6 +48,7 @@ from crowdmap.tracks import Tracks
 PEOPLE = "people_msgs/msg/People"
 TRACKED_PERSONS = "spencer_tracking_msgs/msg/TrackedPersons"
 ODOMETRY = "nav_msgs/msg/Odometry"
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
 #: Frames that move with the robot (REP 105): people there need odometry to be placed.
 ROBOT_FRAMES = ("base_link", "base_footprint")
 
@@ -91,17 +94,28 @@ class BagRecording:
         odometry topic).
     frame
         The odometry frame's name (the people's frame without odometry).
+    scan_time : (S,)
+        Times of the laser scans, s (empty without a scan topic).
+    scans : (S, B)
+        Their ranges, m (NaN where a beam returned nothing finite), in the scanner's frame.
+    scan_angles : (B,)
+        The beams' angles in the scanner's frame, rad (the first scan's; every scan must
+        have as many beams).
     """
 
     tracks: Tracks
     odometry: NDArray[np.float64]
     frame: str
+    scan_time: NDArray[np.float64]
+    scans: NDArray[np.float64]
+    scan_angles: NDArray[np.float64]
 
 
 def read_rosbag(
     path: str | PathLike[str],
     people_topic: str | None = None,
     odometry_topic: str | None = None,
+    scan_topic: str | None = None,
 ) -> BagRecording:
     """Read tracked people and odometry from a ROS 2 bag (see the module docstring).
 
@@ -109,10 +123,10 @@ def read_rosbag(
     ----------
     path
         The bag: its folder, or an ``.mcap`` file.
-    people_topic, odometry_topic
+    people_topic, odometry_topic, scan_topic
         The topics; None takes the bag's only topic of a people type (`PEOPLE` or
-        `TRACKED_PERSONS`) and its only `ODOMETRY` topic (none is fine when the people
-        are in a fixed frame).
+        `TRACKED_PERSONS`), its only `ODOMETRY` topic (none is fine when the people
+        are in a fixed frame) and its only `LASER_SCAN` topic (none is fine).
 
     Raises
     ------
@@ -138,7 +152,10 @@ def read_rosbag(
         topics = {c.topic: c.msgtype for c in reader.connections}
         people = _topic(p, topics, people_topic, (PEOPLE, TRACKED_PERSONS), "people")
         odom = _topic(p, topics, odometry_topic, (ODOMETRY,), "odometry", required=False)
-        wanted = [c for c in reader.connections if c.topic in (people, odom)]
+        scan = _topic(p, topics, scan_topic, (LASER_SCAN,), "scan", required=False)
+        wanted = [c for c in reader.connections if c.topic in (people, odom, scan)]
+        scan_rows: list[tuple[float, NDArray[np.float64]]] = []
+        angles: NDArray[np.float64] | None = None
         odo_rows: list[tuple[float, float, float, float]] = []
         odo_frames: tuple[str, str] | None = None
         groups: list[tuple[float, str, list[tuple[str, float, float]]]] = []
@@ -150,7 +167,17 @@ def read_rosbag(
                 raise file_error(
                     p, None, f"{conn.topic}: damaged message at {t:g} s ({exc})"
                 ) from None
-            if conn.topic == odom:
+            if conn.topic == scan:
+                ranges = np.asarray(msg.ranges, dtype=np.float64)
+                if angles is None:
+                    angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
+                if ranges.size != angles.size:
+                    raise file_error(
+                        p, None, f"{scan}: {ranges.size} beams at {t:g} s, {angles.size} before"
+                    )
+                usable = np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)
+                scan_rows.append((t, np.where(usable, ranges, np.nan)))
+            elif conn.topic == odom:
                 q = msg.pose.pose.orientation
                 yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
                 pos = msg.pose.pose.position
@@ -172,10 +199,14 @@ def read_rosbag(
     odometry = np.array(odo_rows, dtype=np.float64).reshape(-1, 4)
     t0 = min(min(g[0] for g in groups), odometry[:, 0].min() if len(odometry) else math.inf)
     odometry[:, 0] -= t0
+    beams = 0 if angles is None else angles.size
     return BagRecording(
         _tracks(p, people, groups, t0, odometry, odo_frames),
         odometry,
         odo_frames[0] if odo_frames else groups[0][1],
+        np.array([t - t0 for t, _ in scan_rows], dtype=np.float64),
+        np.array([r for _, r in scan_rows]) if scan_rows else np.zeros((0, beams)),
+        np.zeros(0) if angles is None else angles,
     )
 
 
