@@ -16,7 +16,6 @@ from crowdmap.experiments.mapping import MappingConfig
 from crowdmap.experiments.navigation import LostRobot, NavigationConfig
 from crowdmap.experiments.replay import ReplayConfig
 from crowdmap.experiments.sweep import ReproduceConfig
-from crowdmap.gym import RewardWeights
 from crowdmap.localization.localizer import FilterConfig, Fusion
 from crowdmap.planning.costmap import CostParams
 from crowdmap.sim.episode import EpisodeConfig, SensorConfig
@@ -49,12 +48,21 @@ BAD = [
     (SensorConfig, "detection_probability", 1.2, "less than or equal to 1"),
     (SensorConfig, "position_noise", -0.05, "greater than or equal to 0"),
     (EngineConfig, "dt", 0.0, "greater than 0"),
-    (RewardWeights, "goal", math.inf, "finite"),
     (EngineConfig, "lidar_beams", 0, "greater than or equal to 1"),
     (RobotControl, "max_acceleration", -1.0, "greater than 0"),
     (RobotControl, "effective_center", 1, "valid boolean"),
     (OdometryNoise, "k_left", "much", "valid number"),
 ]
+
+
+try:  # the gym extra: its settings class is covered only where it is installed
+    from crowdmap.gym import RewardWeights
+
+    BAD.append((RewardWeights, "goal", math.inf, "finite"))
+except ImportError:
+    pass
+#: Modules of optional extras that are not installed here (left out of the discovery).
+OPTIONAL = {"crowdmap.gym"} if "RewardWeights" not in globals() else set()
 
 
 @pytest.mark.parametrize(("cls", "name", "value", "says"), BAD)
@@ -71,6 +79,8 @@ def _settings_classes() -> set[type]:
     """Every class of the package declared with `crowdmap._config.settings`."""
     found = set()
     for info in pkgutil.walk_packages(crowdmap.__path__, "crowdmap."):
+        if info.name in OPTIONAL:
+            continue
         module = importlib.import_module(info.name)
         for _, cls in inspect.getmembers(module, inspect.isclass):
             ours = cls.__module__ == module.__name__
