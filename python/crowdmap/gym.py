@@ -264,6 +264,7 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         self._drive = Drive({self.localizer_name: self._loc}, obs.odometry)
         self._truth = truth
         self._estimate = truth.robot_pose if self._loc is None else self._loc.estimate.pose
+        self._std = 0.0 if self._loc is None else position_std(self._loc.estimate.covariance)
         self._obs = obs
         self._last_odometry = obs.odometry
         self._velocity = np.zeros(2)
@@ -295,7 +296,7 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         std = 0.0 if self._loc is None else position_std(self._loc.estimate.covariance)
         broken = not (np.all(np.isfinite(estimate)) and math.isfinite(std))
         if not broken:  # a broken localizer's last finite estimate stays in the observation
-            self._estimate = estimate
+            self._estimate, self._std = estimate, std
         inc = world_to_robot(obs.odometry[None, :2], self._last_odometry)[0]
         turn = math.remainder(float(obs.odometry[2] - self._last_odometry[2]), math.tau)
         self._velocity = np.array([inc[0] / dt, turn / dt])
@@ -389,7 +390,7 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
     def _observe(self) -> dict[str, NDArray[Any]]:
         est, obs = self._estimate, self._obs
         f32 = np.float32
-        std = 0.0 if self._loc is None else position_std(self._loc.estimate.covariance)
+        std = self._std
         people = np.zeros((self.max_people, 2), f32)
         mask = np.zeros(self.max_people, np.int8)
         near = np.argsort(np.hypot(obs.track_xy[:, 0], obs.track_xy[:, 1]))[: self.max_people]

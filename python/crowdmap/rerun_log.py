@@ -130,19 +130,9 @@ class RerunLog:
         base = "world" if run is None else f"world/runs/{run}"
         rec.set_time(TIMELINE, duration=float(time))
         rec.log(f"{base}/people", rr.Points2D(np.asarray(people)[:, :2], radii=0.25))
-        for name, pose, colour in (
-            ("true", robot_pose, [220, 40, 40]),
-            ("estimate", estimate, [40, 90, 220]),
-        ):
-            if pose is None:
-                continue
-            x, y, theta = (float(v) for v in np.asarray(pose)[:3])
-            rec.log(f"{base}/robot/{name}", rr.Points2D([[x, y]], radii=0.2, colors=[colour]))
-            heading = [[0.5 * math.cos(theta), 0.5 * math.sin(theta)]]
-            rec.log(
-                f"{base}/robot/{name}/heading",
-                rr.Arrows2D(origins=[[x, y]], vectors=heading, colors=[colour]),
-            )
+        self._pose(f"{base}/robot/true", robot_pose, [220, 40, 40])
+        if estimate is not None:
+            self._pose(f"{base}/robot/estimate", estimate, [40, 90, 220])
         if particles is not None:
             cloud = np.asarray(particles)[:, :2]
             rec.log(f"{base}/robot/particles", rr.Points2D(cloud, radii=0.03, colors=[40, 90, 220]))
@@ -163,13 +153,20 @@ class RerunLog:
         rec = self._rec
         base = "world" if run is None else f"world/runs/{run}"
         rec.set_time(TIMELINE, duration=float(time))
-        x, y, theta = (float(v) for v in np.asarray(pose)[:3])
-        rec.log(f"{base}/robot/{name}", rr.Points2D([[x, y]], radii=0.2))
-        heading = [[0.5 * math.cos(theta), 0.5 * math.sin(theta)]]
-        rec.log(f"{base}/robot/{name}/heading", rr.Arrows2D(origins=[[x, y]], vectors=heading))
+        self._pose(f"{base}/robot/{name}", pose, [40, 90, 220])
         if particles is not None:
             cloud = np.asarray(particles)[:, :2]
             rec.log(f"{base}/robot/{name}/particles", rr.Points2D(cloud, radii=0.03))
+
+    def _pose(self, entity: str, pose: ArrayLike, colour: list[int]) -> None:
+        """A pose (x, y, theta) as a point at `entity` and a 0.5 m arrow at its heading."""
+        rr = self._rr
+        x, y, theta = (float(v) for v in np.asarray(pose)[:3])
+        self._rec.log(entity, rr.Points2D([[x, y]], radii=0.2, colors=[colour]))
+        heading = [[0.5 * math.cos(theta), 0.5 * math.sin(theta)]]
+        self._rec.log(
+            f"{entity}/heading", rr.Arrows2D(origins=[[x, y]], vectors=heading, colors=[colour])
+        )
 
     def close(self) -> None:
         """Write everything out and close the file (with its footer) under its name."""
