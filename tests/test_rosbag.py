@@ -201,3 +201,254 @@ def test_laser_scans_are_read_with_their_angles(tmp_path: Path):
     np.testing.assert_array_equal(np.isnan(rec.scans[0]), [False, False, True, True, True])
     assert rec.scans[0, 1] == pytest.approx(2.0)
     assert len(read_rosbag(_bag_with(tmp_path / "x", "map")).scans) == 0  # no scan topic
+
+
+def _rotation(yaw: float, pitch: float = 0.0) -> np.ndarray:
+    """The 3x3 rotation of yaw about z after pitch about y (z-y order, as R = Rz @ Ry)."""
+    cz, sz, cy, sy = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    return rz @ ry
+
+
+def _quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(r).as_quat()
+    return float(x), float(y), float(z), float(w)
+
+
+def _tf_bag(tmp_path: Path, people_frame: str, transforms, odometry=True, name="tfbag") -> Path:
+    """A bag: odometry at 0..2 s (x = t, yaw = 0.5 t), one person per 0.5 s at (1, 2, 0.3)
+    in `people_frame`, and tf messages ``(topic, t, parent, child, translation, R)``."""
+    from rosbags.rosbag2 import Writer
+
+    store = typestore()
+    ty = store.types
+    geo = {k: ty[f"geometry_msgs/msg/{k}"] for k in ("Point", "Quaternion", "Pose", "Vector3")}
+
+    def header(t: float, frame: str):
+        ns = round(t * 1e9)
+        stamp = ty["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+        return ty["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    def quat(r: np.ndarray):
+        x, y, z, w = _quaternion(r)
+        return geo["Quaternion"](x=x, y=y, z=z, w=w)
+
+    path = tmp_path / name
+    zero = geo["Vector3"](x=0.0, y=0.0, z=0.0)
+    cov = np.zeros(36)
+    with Writer(path, version=9) as writer:
+        c_people = writer.add_connection("/people", "people_msgs/msg/People", typestore=store)
+        if odometry:
+            c_odo = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
+            for k in range(21):
+                t = 1 + 0.1 * k
+                pose = geo["Pose"](
+                    position=geo["Point"](x=t - 1, y=0.0, z=0.0),
+                    orientation=quat(_rotation(0.5 * (t - 1))),
+                )
+                msg = ty["nav_msgs/msg/Odometry"](
+                    header=header(t, "odom"),
+                    child_frame_id="base_link",
+                    pose=ty["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
+                    twist=ty["geometry_msgs/msg/TwistWithCovariance"](
+                        twist=ty["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
+                        covariance=cov,
+                    ),
+                )
+                writer.write(
+                    c_odo, round(t * 1e9), store.serialize_cdr(msg, "nav_msgs/msg/Odometry")
+                )
+        conns = {}
+        for topic, t, parent, child, xyz, r in transforms:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(
+                    topic, "tf2_msgs/msg/TFMessage", typestore=store
+                )
+            stamped = ty["geometry_msgs/msg/TransformStamped"](
+                header=header(t, parent),
+                child_frame_id=child,
+                transform=ty["geometry_msgs/msg/Transform"](
+                    translation=geo["Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]), rotation=quat(r)
+                ),
+            )
+            msg = ty["tf2_msgs/msg/TFMessage"](transforms=[stamped])
+            writer.write(
+                conns[topic], round(t * 1e9), store.serialize_cdr(msg, "tf2_msgs/msg/TFMessage")
+            )
+        for k in range(5):
+            t = 1 + 0.5 * k
+            person = ty["people_msgs/msg/Person"](
+                name="ada", position=geo["Point"](x=1.0, y=2.0, z=0.3),
+                velocity=geo["Point"](x=0.0, y=0.0, z=0.0), reliability=1.0, tagnames=[], tags=[],
+            )  # fmt: skip
+            msg = ty["people_msgs/msg/People"](header=header(t, people_frame), people=[person])
+            writer.write(
+                c_people, round(t * 1e9), store.serialize_cdr(msg, "people_msgs/msg/People")
+            )
+    return path
+
+
+def test_tf_places_people_seen_in_a_tilted_sensor_frame(tmp_path: Path):
+    # a laser 0.3 m ahead and 0.5 m up, turned 90 degrees left and pitched down 0.2 rad
+    mount = _rotation(np.pi / 2, 0.2)
+    offset = np.array([0.3, 0.1, 0.5])
+    bag = _tf_bag(tmp_path, "laser", [("/tf_static", 0.5, "base_link", "laser", offset, mount)])
+    rec = read_rosbag(bag)
+    assert rec.frame == "odom"
+    point = np.array([1.0, 2.0, 0.3])
+    for t, xy in zip(rec.tracks.t, rec.tracks.xy, strict=True):
+        in_base = mount @ point + offset
+        in_odom = _rotation(0.5 * t) @ in_base + [t, 0.0, 0.0]  # the odometry at t
+        np.testing.assert_allclose(xy, in_odom[:2], atol=1e-9)
+    assert len(rec.tracks.t) == 5
+
+
+def test_tf_interpolates_a_moving_frame_above_the_odometry(tmp_path: Path):
+    # people in "map"; map -> odom drifts from (0, 0) at 1 s to (2, 0) and 90 degrees at 3 s
+    moves = [
+        ("/tf", 1.0, "map", "odom", (0.0, 0.0, 0.0), _rotation(0.0)),
+        ("/tf", 3.0, "map", "odom", (2.0, 0.0, 0.0), _rotation(np.pi / 2)),
+    ]
+    rec = read_rosbag(_tf_bag(tmp_path, "map", moves))
+    for t, xy in zip(rec.tracks.t, rec.tracks.xy, strict=True):
+        s = t / 2  # share of the way from 1 s to 3 s (bag time 0 is 1 s)
+        r, p = _rotation(s * np.pi / 2), np.array([2.0 * s, 0.0, 0.0])
+        np.testing.assert_allclose(xy, (r.T @ (np.array([1.0, 2.0, 0.3]) - p))[:2], atol=1e-9)
+
+
+def test_tf_without_odometry_reads_people_in_the_fixed_frame_above_them(tmp_path: Path):
+    moves = [
+        ("/tf", 1 + 0.5 * k, "odom", "base_link", (k, 0.0, 0.0), _rotation(0.0)) for k in range(5)
+    ]
+    rec = read_rosbag(_tf_bag(tmp_path, "base_link", moves, odometry=False))
+    assert rec.frame == "odom" and len(rec.odometry) == 0
+    np.testing.assert_allclose(rec.tracks.xy, [[1.0 + k, 2.0] for k in range(5)], atol=1e-9)
+
+
+def test_people_tf_cannot_place_are_one_line_naming_the_frame(tmp_path: Path):
+    res = crowdmap(
+        "map", _tf_bag(tmp_path, "camera", []), "--format", "rosbag", "--out", tmp_path / "m.npz"
+    )
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "people in frame 'camera' at 0 s cannot be placed in 'odom'" in res.stderr
+    assert (
+        "no transform from 'camera' to 'odom'" in res.stderr
+        and "tf frames: base_link, odom" in res.stderr
+    )
+    # a moving transform known only for part of the bag is not extrapolated
+    late = [
+        ("/tf", 2.0, "base_link", "cam", (0, 0, 0), _rotation(0)),
+        ("/tf", 3.0, "base_link", "cam", (0, 0, 0), _rotation(0)),
+    ]
+    with pytest.raises(
+        InputError, match=r"at 0 s cannot be placed.*outside its transforms \(1 to 2 s\)"
+    ):
+        read_rosbag(_tf_bag(tmp_path, "cam", late, name="late"))
+    twice = [
+        ("/tf_static", 1.0, "base_link", "cam", (0, 0, 0), _rotation(0)),
+        ("/tf_static", 1.0, "odom", "cam", (0, 0, 0), _rotation(0)),
+    ]
+    with pytest.raises(
+        InputError, match=r"tf: frame 'cam' has two parents, 'base_link' and 'odom'"
+    ):
+        read_rosbag(_tf_bag(tmp_path, "cam", twice, name="twice"))
+    # people in the robot frame with neither odometry nor tf
+    with pytest.raises(InputError, match=r"people in the robot frame 'base_link' need an odometry"):
+        read_rosbag(_tf_bag(tmp_path, "base_link", [], odometry=False, name="bare"))
+
+
+def test_a_written_bag_has_tf_and_the_true_pose(tmp_path: Path, episode):
+    from rosbags.rosbag2 import Reader
+
+    e = episode
+    truth = e["odometry"] + [1.0, -2.0, 0.1]  # any other trajectory
+    bag = write_rosbag(
+        tmp_path / "bag", e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"], truth=truth
+    )
+    rec = read_rosbag(bag, truth_topic="/ground_truth")
+    assert rec.frame == "odom"  # /odom is taken among two odometry topics
+    np.testing.assert_allclose(rec.truth[:, 1:3], truth[:, :2], atol=1e-9)
+    np.testing.assert_allclose(np.cos(rec.truth[:, 3] - truth[:, 2]), 1.0, atol=1e-12)
+    store = typestore()
+    with Reader(bag) as reader:
+        tf = [
+            store.deserialize_cdr(raw, c.msgtype)
+            for c, _, raw in reader.messages()
+            if c.topic == "/tf"
+        ]
+    assert len(tf) == len(e["t"])
+    last = tf[-1].transforms[0]
+    assert (last.header.frame_id, last.child_frame_id) == ("odom", "base_link")
+    assert last.transform.translation.x == pytest.approx(e["odometry"][-1, 0])
+    # people placed by the true pose instead: the robot's frame moves with /ground_truth
+    by_truth = read_rosbag(bag, odometry_topic="/ground_truth")
+    assert by_truth.frame == "map"
+    first = np.flatnonzero(e["pt"] == e["t"][0])
+    np.testing.assert_allclose(
+        np.sort(by_truth.tracks.xy[by_truth.tracks.t == 0][:, 0]),
+        np.sort(robot_to_world(e["pxy"][first], truth[0])[:, 0]),
+        atol=1e-9,
+    )
+
+
+def test_replay_localize_runs_on_a_bags_own_robot(tmp_path: Path):
+    bag = tmp_path / "bag"
+    res = crowdmap(
+        "simulate",
+        "canteen",
+        "--duration",
+        "40",
+        "--seed",
+        "5",
+        "--out",
+        tmp_path / "run.npz",
+        "--rosbag",
+        bag,
+    )
+    assert res.returncode == 0, res.stderr
+    made = crowdmap(
+        "map",
+        bag,
+        "--format",
+        "rosbag",
+        "--odometry-topic",
+        "/ground_truth",
+        "--resolution",
+        "0.5",
+        "--out",
+        tmp_path / "m.npz",
+    )
+    assert made.returncode == 0, made.stderr
+    args = ("replay-localize", bag, "--format", "rosbag", "--map", tmp_path / "m.npz")
+    res = crowdmap(*args, "--truth-topic", "/ground_truth", "--json", "--out", tmp_path / "t.csv")
+    assert res.returncode == 0, res.stderr
+    import json
+
+    errors = json.loads(res.stdout)
+    assert errors["track"] is None and errors["duration"] == pytest.approx(40.0, abs=0.2)
+    assert 0 < errors["odometry"]["rmse"] < 5 and 0 < errors["crowd"]["rmse"] < 5
+    rows = np.genfromtxt(tmp_path / "t.csv", delimiter=",", names=True)
+    run = np.load(tmp_path / "run.npz")
+    np.testing.assert_allclose(
+        [rows["truth_x"][0], rows["truth_y"][0]], run["robot_pose"][0, :2], atol=1e-9
+    )
+    # the odometry baseline is the bag's odometry moved to the true start
+    np.testing.assert_allclose(
+        [rows["odometry_x"][0], rows["odometry_y"][0]], run["robot_pose"][0, :2], atol=1e-9
+    )
+    step = np.hypot(np.diff(rows["odometry_x"]), np.diff(rows["odometry_y"]))
+    odo = run["odometry"]
+    np.testing.assert_allclose(
+        step.sum(), np.hypot(*np.diff(odo[:, :2], axis=0).T).sum(), rtol=1e-3
+    )
+    # without truth the start pose is needed, and then final poses are printed
+    res = crowdmap(*args)
+    assert res.returncode == 2 and "--start-pose" in res.stderr and "no truth topic" in res.stderr
+    start = ",".join(str(v) for v in run["robot_pose"][0])
+    res = crowdmap(*args, "--start-pose", start)
+    assert res.returncode == 0 and "no truth: final poses" in res.stdout
+    res = crowdmap(*args, "--track", "3")
+    assert res.returncode == 2 and "a bag replays its own robot" in res.stderr

@@ -67,3 +67,30 @@ def robot_to_world(xy: ArrayLike, pose: ArrayLike) -> NDArray[np.float64]:
     p = np.asarray(xy, dtype=np.float64)
     c, s = np.cos(th), np.sin(th)
     return np.column_stack((px + c * p[:, 0] - s * p[:, 1], py + s * p[:, 0] + c * p[:, 1]))
+
+
+def interpolate_poses(table: ArrayLike, times: ArrayLike) -> NDArray[np.float64]:
+    """Poses at `times`, linearly interpolated in a time series of poses.
+
+    Parameters
+    ----------
+    table
+        Shape (T, 4): [t s, x m, y m, theta rad], t increasing.
+    times
+        Shape (N,), s, within the table's span (held at its ends outside).
+
+    Returns
+    -------
+    ndarray
+        Shape (N, 3): (x, y, theta), theta interpolated on the unwrapped angle and wrapped.
+    """
+    tab = np.asarray(table, dtype=np.float64).reshape(-1, 4)
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    theta = np.unwrap(tab[:, 3])
+    return np.column_stack(
+        (
+            np.interp(t, tab[:, 0], tab[:, 1]),
+            np.interp(t, tab[:, 0], tab[:, 2]),
+            wrap_angle(np.interp(t, tab[:, 0], theta)),
+        )
+    )

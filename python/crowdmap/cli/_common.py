@@ -76,6 +76,22 @@ def parse_point(text: str, name: str) -> np.ndarray:
     return point
 
 
+def parse_pose(text: str, name: str) -> np.ndarray:
+    """``"X,Y,YAW"`` as a (3,) array (m, m, rad), or an `InputError` naming option `name`."""
+    parts = text.split(",")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        pose = np.array([float(p) for p in parts])
+    except ValueError:
+        raise InputError(
+            f"{name}: expected X,Y,YAW in m, m, rad (e.g. 4,25,1.57), got {text!r}"
+        ) from None
+    if not np.all(np.isfinite(pose)):
+        raise InputError(f"{name}: expected finite X,Y,YAW, got {text!r}")
+    return pose
+
+
 def parse_names(text: str, allowed: tuple[str, ...], name: str) -> tuple[str, ...]:
     """A comma-separated list of distinct names from `allowed`, or an `InputError`
     naming option `name`."""

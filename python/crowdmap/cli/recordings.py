@@ -5,14 +5,21 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 from tqdm import tqdm
 
-from crowdmap._files import check_writable, save_figure
-from crowdmap.cli._common import JsonOpt, ResolutionOpt, SeedOpt, parse_point, strict_json
+from crowdmap._files import check_writable, save_figure, write_text
+from crowdmap.cli._common import (
+    JsonOpt,
+    ResolutionOpt,
+    SeedOpt,
+    parse_point,
+    parse_pose,
+    strict_json,
+)
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -22,9 +29,9 @@ from crowdmap.metrics import held_out_score
 from crowdmap.observations import observations_from_tracks
 from crowdmap.tracks import Tracks
 
-# Choices as enums, which is how typer shows and checks them; values come from the library,
-# so the members are no literals (hence the ignores: mypy's Enum() wants them written out)
-# and the defaults below take members by name.
+if TYPE_CHECKING:
+    from crowdmap.experiments.replay import ReplayResult
+
 # Choices as enums, which is how typer shows and checks them; values come from the library,
 # so the members are no literals (hence the ignores: mypy's Enum() wants them written out)
 # and the defaults below take members by name.
@@ -67,7 +74,8 @@ PeopleTopicOpt = Annotated[
     str | None,
     typer.Option(
         "--people-topic",
-        help="rosbag: the tracked people's topic (default: the bag's only one).",
+        help="rosbag: the tracked people's topic (default: the bag's only one; among several, "
+        "/people or spencer's).",
         show_default=False,
     ),
 ]
@@ -75,7 +83,7 @@ OdometryTopicOpt = Annotated[
     str | None,
     typer.Option(
         "--odometry-topic",
-        help="rosbag: the odometry topic (default: the bag's only one).",
+        help="rosbag: the odometry topic (default: the bag's only one; among several, /odom).",
         show_default=False,
     ),
 ]
@@ -319,12 +327,33 @@ def evaluate_map_command(
 
 
 def replay_localize_command(
-    data: Annotated[Path, typer.Argument(help="A recording (obsmat.txt or a dataset folder).")],
+    data: Annotated[
+        Path,
+        typer.Argument(help="A recording (obsmat.txt or a dataset folder), or a ROS 2 bag."),
+    ],
     map_path: Annotated[Path, typer.Option("--map", help="Flow map built before --from (.npz).")],
     fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
     people_topic: PeopleTopicOpt = None,
     odometry_topic: OdometryTopicOpt = None,
+    truth_topic: Annotated[
+        str | None,
+        typer.Option(
+            "--truth-topic",
+            help="rosbag: an odometry topic with the robot's true pose in the map's frame "
+            "(a simulator's or motion capture's), to measure errors and start from.",
+            show_default=False,
+        ),
+    ] = None,
+    start_pose: Annotated[
+        str | None,
+        typer.Option(
+            "--start-pose",
+            help="rosbag: X,Y,YAW, the robot's pose in the map's frame at the first step, "
+            "m, m, rad (default: the truth's).",
+            show_default=False,
+        ),
+    ] = None,
     start: Annotated[
         float,
         typer.Option(
@@ -338,34 +367,87 @@ def replay_localize_command(
         typer.Option(
             "--track",
             help="Pedestrian id to walk as the robot, or auto "
-            "(whoever walks farthest after --from).",
+            "(whoever walks farthest after --from; a bag replays its own robot).",
         ),
     ] = "auto",
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Also write the trajectories (time, truth, odometry, crowd) as CSV.",
+            show_default=False,
+        ),
+    ] = None,
     seed: SeedOpt = 0,
     as_json: JsonOpt = False,
 ) -> None:
-    """Localize a virtual robot walking a recorded pedestrian's path, from the crowd alone."""
-    from crowdmap.experiments.replay import replay_localize
+    """Localize a robot from the crowd alone: a virtual one walking a recorded pedestrian's
+    path, or a bag's own robot on its odometry and tracked people."""
+    from crowdmap.experiments.replay import replay_bag, replay_localize
 
-    tracks = read_tracks(data, fmt.value, frame_rate, people_topic, odometry_topic)
-    flow_map = FlowMap.load(map_path)
+    bag = fmt.value == "rosbag"
+    if not bag and (truth_topic is not None or start_pose is not None):
+        raise InputError(f"{'--truth-topic' if truth_topic else '--start-pose'}: for a rosbag only")
+    if bag and track != "auto":
+        raise InputError("--track: a bag replays its own robot; leave --track auto")
     if track != "auto" and not track.isdigit():
         raise InputError(f"--track: expected a pedestrian id or auto, got {track!r}")
-    track_id = None if track == "auto" else int(track)
-    if track_id is not None and not np.any(tracks.id == track_id):
-        raise InputError(f"--track: {data} has no pedestrian {track_id}")
-    result = replay_localize(tracks, flow_map, start + float(tracks.t.min()), track_id, seed=seed)
-    errors = {method: result.errors(method) for method in ("odometry", "crowd")}
+    pose = None if start_pose is None else parse_pose(start_pose, "--start-pose")
+    if out is not None:
+        check_writable(out, "--out")
+    flow_map = FlowMap.load(map_path)
+    if bag:
+        from crowdmap.datasets.rosbag import read_rosbag
+
+        recording = read_rosbag(data, people_topic, odometry_topic, truth_topic=truth_topic)
+        if pose is None and not len(recording.truth):
+            raise InputError(
+                f"--start-pose: {data} has no truth topic (--truth-topic); give the robot's "
+                "start pose in the map's frame"
+            )
+        first = float(recording.tracks.t.min())
+        result = replay_bag(recording, flow_map, start + first, pose, seed=seed)
+    else:
+        tracks = read_tracks(data, fmt.value, frame_rate, people_topic, odometry_topic)
+        track_id = None if track == "auto" else int(track)
+        if track_id is not None and not np.any(tracks.id == track_id):
+            raise InputError(f"--track: {data} has no pedestrian {track_id}")
+        first = float(tracks.t.min())
+        result = replay_localize(tracks, flow_map, start + first, track_id, seed=seed)
+    if out is not None:
+        write_text(out, _trajectory_csv(result))
     duration = float(result.time[-1] - result.time[0])
+    who = "the bag's robot" if result.track_id is None else f"track {result.track_id}"
+    if result.truth is None:
+        final = {m: getattr(result, m)[-1].tolist() for m in ("odometry", "crowd")}
+        if as_json:
+            typer.echo(json.dumps({"track": None, "duration": duration, "final_pose": final}))
+            return
+        typer.echo(f"{who}, {duration:.1f} s after t = {start:g} s (no truth: final poses)")
+        for method, (x, y, yaw) in final.items():
+            typer.echo(f"  {method:9s} x {x:.2f} m   y {y:.2f} m   yaw {np.rad2deg(yaw):.1f} deg")
+        return
+    errors = {method: result.errors(method) for method in ("odometry", "crowd")}
     if as_json:
         typer.echo(json.dumps({"track": result.track_id, "duration": duration, **errors}))
         return
-    typer.echo(f"track {result.track_id}, {duration:.1f} s after t = {start:g} s")
+    typer.echo(f"{who}, {duration:.1f} s after t = {start:g} s")
     for method, e in errors.items():
         typer.echo(
             f"  {method:9s} rmse {e['rmse']:.2f} m   mse {e['mse']:.2f} m²   "
             f"final {e['final_error']:.2f} m   heading {np.rad2deg(e['heading_error']):.1f} deg"
         )
+
+
+def _trajectory_csv(result: ReplayResult) -> str:
+    """The replay's poses, one row per step (truth columns empty without truth)."""
+    head = ["t"] + [f"{m}_{c}" for m in ("truth", "odometry", "crowd") for c in ("x", "y", "yaw")]
+    rows = [",".join(head)]
+    for k, t in enumerate(result.time):
+        truth = ["", "", ""] if result.truth is None else [f"{v:.6f}" for v in result.truth[k]]
+        rest = [f"{v:.6f}" for m in (result.odometry, result.crowd) for v in m[k]]
+        rows.append(",".join([f"{t:.6f}", *truth, *rest]))
+    return "\n".join(rows) + "\n"
 
 
 def register(app: typer.Typer) -> None:

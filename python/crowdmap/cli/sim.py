@@ -73,8 +73,8 @@ def simulate_command(
         Path | None,
         typer.Option(
             "--rosbag",
-            help="Also write the run as a ROS 2 bag (a new folder): /odom and the tracked "
-            "people (/tracked_persons, robot frame).",
+            help="Also write the run as a ROS 2 bag (a new folder): /odom, /tf, the tracked "
+            "people (/tracked_persons, robot frame) and the true pose (/ground_truth).",
             show_default=False,
         ),
     ] = None,
@@ -134,7 +134,15 @@ def simulate_command(
         from crowdmap.datasets.rosbag import write_rosbag
 
         run = RunFile.load(path)
-        bag = write_rosbag(rosbag, run.time, run.odometry, run.seen_t, run.seen_id, run.seen_xy)
+        bag = write_rosbag(
+            rosbag,
+            run.time,
+            run.odometry,
+            run.seen_t,
+            run.seen_id,
+            run.seen_xy,
+            truth=run.robot_pose,
+        )
         typer.echo(f"{bag}: ROS 2 bag")
 
 

@@ -12,18 +12,23 @@ file) without a ROS install:
 - laser scans from ``sensor_msgs/msg/LaserScan``: ranges and beam angles in the scanner's
   frame (beams outside [range_min, range_max] as NaN).
 
-People are returned in the odometry frame. Trackers publish them either there or in the
-robot's frame (the odometry's ``child_frame_id``, ``base_link``); the latter are moved into
-the odometry frame with the odometry pose interpolated at each message's time (people
-outside the odometry's time span are refused). Other frames would need tf, which is not
-read: the reader refuses them, naming the frame. A bag without odometry is read in its
-people's own frame, which must be one fixed frame (not ``base_link`` or
-``base_footprint``). Times are the bag's receive times, in seconds from the first message
-read.
+People are returned in the odometry frame (the odometry's ``header.frame_id``). Trackers
+publish them there, in the robot's frame (the odometry's ``child_frame_id``, ``base_link``)
+or in a sensor's frame; each message is moved into the odometry frame through tf
+(every ``tf2_msgs/msg/TFMessage`` topic, those ending in ``tf_static`` as static;
+`crowdmap.datasets.tf`) at its time, with the odometry topic
+as the robot's own edge (it replaces tf's copy of that edge). People at a time or in a
+frame tf cannot place are refused, naming the frame. A bag without odometry is read in the
+topmost frame above its people's in tf, which must be a fixed frame (not ``base_link`` or
+``base_footprint``). Times are the bag's receive times, in seconds from the first people or
+odometry message read; tf transforms are placed at their messages' receive times too.
+Positions are taken in 3-D through tf and kept in x, y.
 
 `write_rosbag` writes the same message types (people as ``TrackedPersons`` in the robot
-frame, as a tracker on the robot would), so a crowdmap run opens in ROS tools
-(``crowdmap simulate --rosbag OUT``).
+frame, as a tracker on the robot would; ``/tf`` from ``odom`` to ``base_link``; the true
+pose on ``/ground_truth`` if given), so a crowdmap run opens in ROS tools (``crowdmap
+simulate --rosbag OUT``) and can be localized again (``crowdmap replay-localize BAG
+--format rosbag``).
 """
 
 from __future__ import annotations
@@ -41,14 +46,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from crowdmap._extras import require
+from crowdmap.datasets.tf import TransformError, TransformTree
 from crowdmap.errors import InputError, file_error
-from crowdmap.geometry import robot_to_world, wrap_angle
 from crowdmap.tracks import Tracks
 
 PEOPLE = "people_msgs/msg/People"
 TRACKED_PERSONS = "spencer_tracking_msgs/msg/TrackedPersons"
 ODOMETRY = "nav_msgs/msg/Odometry"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
+TF = "tf2_msgs/msg/TFMessage"
+#: Where a bag has several topics of a kind, these names are taken (first found): the
+#: leg_detector's and spencer's people, the usual odometry.
+DEFAULT_TOPICS = {
+    "people": ("/people", "/spencer/perception/tracked_persons", "/tracked_persons"),
+    "odometry": ("/odom",),
+}
 #: Frames that move with the robot (REP 105): people there need odometry to be placed.
 ROBOT_FRAMES = ("base_link", "base_footprint")
 
@@ -88,12 +100,13 @@ class BagRecording:
     Attributes
     ----------
     tracks
-        The people, odometry frame, times s from the first message.
+        The people in `frame`, times s from the first message.
     odometry : (T, 4)
         [t s, x m, y m, yaw rad] of the robot in the odometry frame (empty without an
         odometry topic).
     frame
-        The odometry frame's name (the people's frame without odometry).
+        The frame of the people: the odometry frame, or without odometry the topmost
+        frame above the people's in tf.
     scan_time : (S,)
         Times of the laser scans, s (empty without a scan topic).
     scans : (S, B)
@@ -101,6 +114,9 @@ class BagRecording:
     scan_angles : (B,)
         The beams' angles in the scanner's frame, rad (the first scan's; every scan must
         have as many beams).
+    truth : (G, 4)
+        [t s, x m, y m, yaw rad] from the ground-truth topic, if one was named (a
+        simulator's or motion capture's pose of the robot, in its own frame); else empty.
     """
 
     tracks: Tracks
@@ -109,6 +125,7 @@ class BagRecording:
     scan_time: NDArray[np.float64]
     scans: NDArray[np.float64]
     scan_angles: NDArray[np.float64]
+    truth: NDArray[np.float64]
 
 
 def read_rosbag(
@@ -116,6 +133,7 @@ def read_rosbag(
     people_topic: str | None = None,
     odometry_topic: str | None = None,
     scan_topic: str | None = None,
+    truth_topic: str | None = None,
 ) -> BagRecording:
     """Read tracked people and odometry from a ROS 2 bag (see the module docstring).
 
@@ -126,14 +144,19 @@ def read_rosbag(
     people_topic, odometry_topic, scan_topic
         The topics; None takes the bag's only topic of a people type (`PEOPLE` or
         `TRACKED_PERSONS`), its only `ODOMETRY` topic (none is fine when the people
-        are in a fixed frame) and its only `LASER_SCAN` topic (none is fine).
+        are in a fixed frame) and its only `LASER_SCAN` topic (none is fine). Where a bag
+        has several, the common trackers' and drivers' names are taken if present
+        (`DEFAULT_TOPICS`).
+    truth_topic
+        An `ODOMETRY` topic with the robot's true pose (a simulator's or motion
+        capture's), read into `BagRecording.truth`; None reads none.
 
     Raises
     ------
     InputError
         Naming the bag, for a missing or unreadable bag, a topic it does not have (with
-        the topics it has), a topic of another type, people in a frame it cannot place,
-        or a message with a non-finite position.
+        the topics it has), a topic of another type, people in a frame tf cannot place at
+        their time, or a message with a non-finite position.
     """
     require("rosbags", "ros")
     from rosbags.rosbag2 import Reader, ReaderError
@@ -153,12 +176,16 @@ def read_rosbag(
         people = _topic(p, topics, people_topic, (PEOPLE, TRACKED_PERSONS), "people")
         odom = _topic(p, topics, odometry_topic, (ODOMETRY,), "odometry", required=False)
         scan = _topic(p, topics, scan_topic, (LASER_SCAN,), "scan", required=False)
-        wanted = [c for c in reader.connections if c.topic in (people, odom, scan)]
+        truth = _topic(p, topics, truth_topic, (ODOMETRY,), "truth") if truth_topic else None
+        tf = {t for t, m in topics.items() if m == TF}
+        wanted = [c for c in reader.connections if c.topic in {people, odom, scan, truth} | tf]
         scan_rows: list[tuple[float, NDArray[np.float64]]] = []
         angles: NDArray[np.float64] | None = None
         odo_rows: list[tuple[float, float, float, float]] = []
+        truth_rows: list[tuple[float, float, float, float]] = []
         odo_frames: tuple[str, str] | None = None
-        groups: list[tuple[float, str, list[tuple[str, float, float]]]] = []
+        transforms: list[tuple[str, str, float, Any, bool]] = []
+        groups: list[tuple[float, str, list[tuple[str, float, float, float]]]] = []
         for conn, stamp, raw in _messages(p, reader, wanted, (ReaderError, SerdeError)):
             t = stamp * 1e-9
             try:
@@ -177,18 +204,24 @@ def read_rosbag(
                     )
                 usable = np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)
                 scan_rows.append((t, np.where(usable, ranges, np.nan)))
-            elif conn.topic == odom:
-                q = msg.pose.pose.orientation
-                yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+            elif conn.topic in (odom, truth):
                 pos = msg.pose.pose.position
-                odo_rows.append((t, pos.x, pos.y, yaw))
-                odo_frames = (msg.header.frame_id, msg.child_frame_id)
+                row = (t, pos.x, pos.y, _yaw(msg.pose.pose.orientation))
+                (odo_rows if conn.topic == odom else truth_rows).append(row)
+                if conn.topic == odom:
+                    odo_frames = (msg.header.frame_id, msg.child_frame_id)
+            elif conn.topic in tf:
+                static = conn.topic.endswith("tf_static")
+                for x in msg.transforms:
+                    transforms.append((x.header.frame_id, x.child_frame_id, t, x.transform, static))
             elif conn.msgtype == PEOPLE:
-                items = [(str(x.name), x.position.x, x.position.y) for x in msg.people]
+                items = [
+                    (str(x.name), x.position.x, x.position.y, x.position.z) for x in msg.people
+                ]
                 groups.append((t, msg.header.frame_id, items))
             else:
                 items = [
-                    (str(x.track_id), x.pose.pose.position.x, x.pose.pose.position.y)
+                    (str(x.track_id), *(getattr(x.pose.pose.position, k) for k in "xyz"))
                     for x in msg.tracks
                 ]
                 groups.append((t, msg.header.frame_id, items))
@@ -199,15 +232,54 @@ def read_rosbag(
     odometry = np.array(odo_rows, dtype=np.float64).reshape(-1, 4)
     t0 = min(min(g[0] for g in groups), odometry[:, 0].min() if len(odometry) else math.inf)
     odometry[:, 0] -= t0
+    tree = _tree(p, transforms, t0, odometry, odo_frames)
+    target = odo_frames[0] if odo_frames else tree.root(groups[0][1])
+    if target in ROBOT_FRAMES:
+        raise file_error(
+            p,
+            None,
+            f"{people}: people in the robot frame {target!r} need an odometry topic or a "
+            "tf transform to a fixed frame to be placed",
+        )
     beams = 0 if angles is None else angles.size
     return BagRecording(
-        _tracks(p, people, groups, t0, odometry, odo_frames),
+        _tracks(p, people, groups, t0, tree, target),
         odometry,
-        odo_frames[0] if odo_frames else groups[0][1],
+        target,
         np.array([t - t0 for t, _ in scan_rows], dtype=np.float64),
         np.array([r for _, r in scan_rows]) if scan_rows else np.zeros((0, beams)),
         np.zeros(0) if angles is None else angles,
+        np.array(truth_rows, dtype=np.float64).reshape(-1, 4) - [t0, 0.0, 0.0, 0.0],
     )
+
+
+def _yaw(q: Any) -> float:
+    """The yaw (rad) of a ``geometry_msgs/Quaternion``: rotation about z, roll and pitch aside."""
+    return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+
+
+def _tree(
+    p: Path,
+    transforms: list[tuple[str, str, float, Any, bool]],
+    t0: float,
+    odometry: NDArray[np.float64],
+    frames: tuple[str, str] | None,
+) -> TransformTree:
+    """The frames of the bag's tf messages, with the odometry as the robot's own edge."""
+    tree = TransformTree()
+    try:
+        if frames is not None:
+            for t, x, y, yaw in odometry:
+                rot = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+                tree.add(frames[0], frames[1], t, (x, y, 0.0), rot)
+        for parent, child, t, tr, static in transforms:
+            if frames is not None and child == frames[1]:
+                continue  # the odometry topic places the robot; its tf copy would be a second
+            q, v = tr.rotation, tr.translation
+            tree.add(parent, child, t - t0, (v.x, v.y, v.z), (q.x, q.y, q.z, q.w), static)
+    except TransformError as exc:
+        raise file_error(p, None, f"tf: {exc}") from None
+    return tree
 
 
 def _messages(
@@ -238,6 +310,9 @@ def _topic(
     found = [t for t, m in topics.items() if m in types]
     if len(found) == 1:
         return found[0]
+    usual = [t for t in DEFAULT_TOPICS.get(what, ()) if t in found]
+    if usual:
+        return usual[0]
     if not found and not required:
         return None
     argument = f"{what}_topic"
@@ -253,52 +328,35 @@ def _topic(
 def _tracks(
     p: Path,
     topic: str | None,
-    groups: list[tuple[float, str, list[tuple[str, float, float]]]],
+    groups: list[tuple[float, str, list[tuple[str, float, float, float]]]],
     t0: float,
-    odometry: NDArray[np.float64],
-    frames: tuple[str, str] | None,
+    tree: TransformTree,
+    target: str,
 ) -> Tracks:
-    """The people of every message as Tracks in the odometry frame."""
+    """The people of every message as Tracks in the `target` frame."""
     names: dict[str, int] = {}
-    first_frame = groups[0][1]
     ids: list[int] = []
     ts: list[float] = []
     xys: list[NDArray[np.float64]] = []
     for t, frame, items in groups:
         if not items:
             continue
-        xy = np.array([(x, y) for _, x, y in items], dtype=np.float64)
-        if not np.all(np.isfinite(xy)):
+        xyz = np.array([(x, y, z) for _, x, y, z in items], dtype=np.float64)
+        if not np.all(np.isfinite(xyz)):
             raise file_error(p, None, f"{topic}: a person's position is not finite at {t - t0:g} s")
-        if frames is not None and frame == frames[1]:
-            if not odometry[0, 0] - 1e-6 <= t - t0 <= odometry[-1, 0] + 1e-6:
+        if frame != target:
+            try:
+                xyz = tree.transform(target, frame, t - t0, xyz)
+            except TransformError as exc:
                 raise file_error(
-                    p, None, f"{topic}: people at {t - t0:g} s, outside the odometry's time span"
-                )
-            xy = robot_to_world(xy, _pose_at(odometry, t - t0))
-        elif frames is not None and frame != frames[0]:
-            raise file_error(
-                p,
-                None,
-                f"{topic}: people in frame {frame!r}; expected the odometry frame "
-                f"{frames[0]!r} or the robot's {frames[1]!r} (tf is not read)",
-            )
-        elif frames is None and frame != first_frame:
-            raise file_error(
-                p,
-                None,
-                f"{topic}: people in frames {first_frame!r} and {frame!r}, and no odometry "
-                "to relate them (tf is not read)",
-            )
-        elif frames is None and frame in ROBOT_FRAMES:
-            raise file_error(
-                p,
-                None,
-                f"{topic}: people in the robot frame {frame!r} need an odometry topic to be placed",
-            )
-        ids.extend(names.setdefault(n, len(names)) for n, _, _ in items)
+                    p,
+                    None,
+                    f"{topic}: people in frame {frame!r} at {t - t0:g} s cannot be placed in "
+                    f"{target!r}: {exc} (tf frames: {', '.join(tree.frames) or 'none'})",
+                ) from None
+        ids.extend(names.setdefault(n, len(names)) for n, *_ in items)
         ts.extend([t - t0] * len(items))
-        xys.append(xy)
+        xys.append(xyz[:, :2])
     if not xys:
         raise file_error(p, None, f"{topic}: no person in any message")
     pid, pt, pxy = np.asarray(ids, dtype=np.int64), np.asarray(ts), np.concatenate(xys)
@@ -312,20 +370,6 @@ def _tracks(
     return Tracks(pid, pt, pxy, source=str(p))
 
 
-def _pose_at(odometry: NDArray[np.float64], t: float) -> NDArray[np.float64]:
-    """The odometry pose (x, y, yaw) at time `t`, linearly interpolated (yaw unwrapped)."""
-    if len(odometry) == 0:
-        raise InputError("people in the robot frame need an odometry topic to be placed")
-    yaw = np.unwrap(odometry[:, 3])
-    return np.array(
-        [
-            np.interp(t, odometry[:, 0], odometry[:, 1]),
-            np.interp(t, odometry[:, 0], odometry[:, 2]),
-            wrap_angle(float(np.interp(t, odometry[:, 0], yaw))),
-        ]
-    )
-
-
 def write_rosbag(
     path: str | PathLike[str],
     time: ArrayLike,
@@ -336,6 +380,8 @@ def write_rosbag(
     storage: str = "sqlite3",
     people_topic: str = "/tracked_persons",
     odometry_topic: str = "/odom",
+    truth: ArrayLike | None = None,
+    truth_topic: str = "/ground_truth",
 ) -> Path:
     """Write odometry and tracked people as a ROS 2 bag.
 
@@ -351,6 +397,11 @@ def write_rosbag(
         robot frame, m; one ``TrackedPersons`` message (frame ``base_link``) per time.
     storage
         ``"sqlite3"`` (``.db3``, the ROS 2 default) or ``"mcap"``.
+    people_topic, odometry_topic
+        Their topics; the odometry is also written to ``/tf``.
+    truth : (T, 3), optional
+        The robot's true pose (x m, y m, yaw rad) at each time, as ``nav_msgs/msg/Odometry``
+        from ``map`` to ``base_link`` on `truth_topic`.
 
     Returns
     -------
@@ -371,16 +422,20 @@ def write_rosbag(
     pt = np.asarray(people_t, dtype=np.float64).reshape(-1)
     pid = np.asarray(people_id, dtype=np.int64).reshape(-1)
     pxy = np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
+    true = None if truth is None else np.asarray(truth, dtype=np.float64).reshape(-1, 3)
     if len(t) != len(odo) or not (len(pt) == len(pid) == len(pxy)):
         raise InputError("write_rosbag: time/odometry and the people arrays need equal lengths")
+    if true is not None and len(true) != len(t):
+        raise InputError("write_rosbag: truth needs one pose per time")
     store = typestore()
-    topics = (people_topic, odometry_topic)
+    topics = (people_topic, odometry_topic, truth_topic)
     # written in a temporary folder beside, moved to `p` when complete: a failure leaves
     # no half-written bag (and no folder that would block the next try)
     p.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(dir=p.parent, prefix=f".{p.name}."))
     try:
-        _write_messages(scratch / p.name, plugins[storage], store, t, odo, pt, pid, pxy, topics)
+        people = (pt, pid, pxy)
+        _write_messages(scratch / p.name, plugins[storage], store, t, odo, true, people, topics)
         os.replace(scratch / p.name, p)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
@@ -393,20 +448,20 @@ def _write_messages(
     store: Any,
     t: NDArray[np.float64],
     odo: NDArray[np.float64],
-    pt: NDArray[np.float64],
-    pid: NDArray[np.int64],
-    pxy: NDArray[np.float64],
-    topics: tuple[str, str],
+    true: NDArray[np.float64] | None,
+    people: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]],
+    topics: tuple[str, str, str],
 ) -> None:
     """The messages of `write_rosbag` into a new bag at `p`."""
     from rosbags.rosbag2 import Writer
 
-    people_topic, odometry_topic = topics
+    pt, pid, pxy = people
+    people_topic, odometry_topic, truth_topic = topics
     types = store.types
     header, stamp_type = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
     geo = {k: types[f"geometry_msgs/msg/{k}"] for k in (
         "Point", "Quaternion", "Pose", "PoseWithCovariance", "Vector3", "Twist",
-        "TwistWithCovariance",
+        "TwistWithCovariance", "Transform", "TransformStamped",
     )}  # fmt: skip
     cov = np.zeros(36)
 
@@ -414,11 +469,26 @@ def _write_messages(
         ns = round(s * 1e9)
         return stamp_type(sec=ns // 10**9, nanosec=ns % 10**9)
 
+    def quaternion(yaw: float) -> Any:
+        return geo["Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
     def pose(x: float, y: float, yaw: float) -> Any:
-        q = geo["Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
         return geo["PoseWithCovariance"](
-            pose=geo["Pose"](position=geo["Point"](x=x, y=y, z=0.0), orientation=q),
+            pose=geo["Pose"](position=geo["Point"](x=x, y=y, z=0.0), orientation=quaternion(yaw)),
             covariance=cov,
+        )
+
+    def transform(s: float, x: float, y: float, yaw: float) -> Any:
+        return types[TF](
+            transforms=[
+                geo["TransformStamped"](
+                    header=header(stamp=stamp(s), frame_id="odom"),
+                    child_frame_id="base_link",
+                    transform=geo["Transform"](
+                        translation=geo["Vector3"](x=x, y=y, z=0.0), rotation=quaternion(yaw)
+                    ),
+                )
+            ]
         )
 
     still = geo["TwistWithCovariance"](
@@ -433,15 +503,29 @@ def _write_messages(
     duration = types["builtin_interfaces/msg/Duration"]
     with Writer(p, version=9, storage_plugin=plugin) as writer:
         c_odo = writer.add_connection(odometry_topic, ODOMETRY, typestore=store)
+        c_tf = writer.add_connection("/tf", TF, typestore=store)
         c_people = writer.add_connection(people_topic, TRACKED_PERSONS, typestore=store)
+        c_truth = (
+            None if true is None else writer.add_connection(truth_topic, ODOMETRY, typestore=store)
+        )
         for k in range(len(t)):
+            ns = round(t[k] * 1e9)
             msg = odometry_type(
                 header=header(stamp=stamp(t[k]), frame_id="odom"),
                 child_frame_id="base_link",
                 pose=pose(*odo[k]),
                 twist=still,
             )
-            writer.write(c_odo, round(t[k] * 1e9), store.serialize_cdr(msg, ODOMETRY))
+            writer.write(c_odo, ns, store.serialize_cdr(msg, ODOMETRY))
+            writer.write(c_tf, ns, store.serialize_cdr(transform(t[k], *odo[k]), TF))
+            if c_truth is not None and true is not None:
+                msg = odometry_type(
+                    header=header(stamp=stamp(t[k]), frame_id="map"),
+                    child_frame_id="base_link",
+                    pose=pose(*true[k]),
+                    twist=still,
+                )
+                writer.write(c_truth, ns, store.serialize_cdr(msg, ODOMETRY))
         for when in np.unique(pt):
             rows = np.flatnonzero(pt == when)
             tracks = [
@@ -461,8 +545,11 @@ def _write_messages(
 
 
 __all__ = [
+    "DEFAULT_TOPICS",
+    "LASER_SCAN",
     "ODOMETRY",
     "PEOPLE",
+    "TF",
     "TRACKED_PERSONS",
     "BagRecording",
     "read_rosbag",

@@ -1,4 +1,5 @@
-"""Localization on real recorded crowds: a virtual robot walks a recorded pedestrian's path.
+"""Localization on real recorded crowds: a virtual robot walks a recorded pedestrian's path
+(`replay_localize`), or a real robot's bag is localized again (`replay_bag`).
 
 After time `start`, the robot follows one recorded pedestrian's track (its pose: the track's
 positions, its heading: the direction of travel). It sees the other recorded pedestrians
@@ -15,15 +16,16 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from crowdmap._config import Finite, Positive, Share, settings
+from crowdmap.datasets.rosbag import BagRecording
 from crowdmap.errors import InputError
 from crowdmap.experiments.drive import Drive
 from crowdmap.flowmap import FlowMap
-from crowdmap.geometry import world_to_robot, wrap_angle
+from crowdmap.geometry import interpolate_poses, world_to_robot, wrap_angle
 from crowdmap.localization.flow_model import FlowMatchingModel
-from crowdmap.localization.localizer import FilterConfig, make_localizer
+from crowdmap.localization.localizer import FilterConfig, Localizer, make_localizer
 from crowdmap.localization.particle_filter import free_cell_sampler
 from crowdmap.metrics import trajectory_errors
 from crowdmap.sim.episode import Observation
@@ -50,22 +52,31 @@ class ReplayResult:
 
     Attributes
     ----------
-    track_id : int
-        The recorded pedestrian the robot followed.
+    track_id : int or None
+        The recorded pedestrian the robot followed (None: a bag's own robot).
     time : (T,)
         Step times, s.
     truth, odometry, crowd : (T, 3)
-        True poses, the odometry's (in the world, from the true start) and CrowdLocalizer's.
+        True poses (None for a bag without truth), the odometry's (in the map's frame, from
+        the start pose) and CrowdLocalizer's.
     """
 
-    track_id: int
+    track_id: int | None
     time: NDArray[np.float64]
-    truth: NDArray[np.float64]
+    truth: NDArray[np.float64] | None
     odometry: NDArray[np.float64]
     crowd: NDArray[np.float64]
 
     def errors(self, method: str) -> dict[str, float]:
-        """`crowdmap.metrics.trajectory_errors` of ``"odometry"`` or ``"crowd"``."""
+        """`crowdmap.metrics.trajectory_errors` of ``"odometry"`` or ``"crowd"``.
+
+        Raises
+        ------
+        InputError
+            Without truth.
+        """
+        if self.truth is None:
+            raise InputError("the replay has no truth to measure errors against")
         return trajectory_errors(getattr(self, method), self.truth)
 
 
@@ -119,30 +130,130 @@ def replay_localize(
     for k in range(1, len(truth)):
         odometry[k] = wheels.update(truth[k - 1], truth[k])
 
+    seen = []
+    for k, t in enumerate(times):
+        at_t = others & (np.abs(tracks.t - t) < 1e-6)
+        near = at_t & (np.hypot(*(tracks.xy - truth[k, :2]).T) <= cfg.perception_range)
+        seen.append((tracks.id[near], world_to_robot(tracks.xy[near], truth[k])))
+    crowd = _crowd_localizer(truth[0], flow_map, cfg, seed)
+    estimates = _localize(times, odometry, seen, {"crowd": crowd})
+    return ReplayResult(pid, times, truth, odometry, estimates["crowd"])
+
+
+def replay_bag(
+    recording: BagRecording,
+    flow_map: FlowMap,
+    start: float = 0.0,
+    start_pose: ArrayLike | None = None,
+    config: ReplayConfig | None = None,
+    seed: int = 0,
+) -> ReplayResult:
+    """Localize a robot from its own recorded odometry and tracked people (a ROS 2 bag).
+
+    The filter steps at every time a person was tracked after `start`, with the bag's
+    odometry interpolated to it and the people in the robot frame (as the tracker saw them;
+    `ReplayConfig.perception_range` does not apply). The odometry baseline is dead reckoning
+    on the same odometry from the same start.
+
+    Parameters
+    ----------
+    recording
+        From `crowdmap.datasets.rosbag.read_rosbag`, with an odometry topic.
+    flow_map
+        The map to localize in; its frame is the frame of `start_pose` and of the truth.
+    start
+        Replay after this time, s (the recording's clock).
+    start_pose : (3,), optional
+        The robot's pose (x m, y m, yaw rad) in the map's frame at the first step; None
+        takes the recording's truth there.
+
+    Returns
+    -------
+    ReplayResult
+        With ``track_id`` None, and ``truth`` None if the recording has none.
+
+    Raises
+    ------
+    InputError
+        Without odometry, without a start pose or truth, with truth that does not cover the
+        replay, or with fewer than 3 steps after `start`.
+    """
+    cfg = config or ReplayConfig()
+    odo_table, tracks = recording.odometry, recording.tracks
+    if len(odo_table) < 2:
+        raise InputError(f"{tracks.source}: replaying a bag needs its odometry topic")
+    times = np.unique(tracks.t[(tracks.t >= start) & (tracks.t <= odo_table[-1, 0])])
+    times = times[times >= odo_table[0, 0]]
+    if len(times) < 3:
+        raise InputError(
+            f"{tracks.source}: fewer than 3 tracker messages after t = {start:g} s within "
+            "the odometry"
+        )
+    odometry = interpolate_poses(odo_table, times)
+    truth = None
+    if len(recording.truth):
+        table = recording.truth
+        if not table[0, 0] - 1e-6 <= times[0] and times[-1] <= table[-1, 0] + 1e-6:
+            raise InputError(
+                f"{tracks.source}: the truth covers {table[0, 0]:g} to {table[-1, 0]:g} s, "
+                f"the replay {times[0]:g} to {times[-1]:g} s"
+            )
+        truth = interpolate_poses(table, times)
+    if start_pose is None and truth is None:
+        raise InputError(
+            f"{tracks.source}: no truth topic; the robot's start pose in the map's frame is needed"
+        )
+    first = truth[0] if start_pose is None and truth is not None else _start(start_pose)
+    seen = []
+    for k, t in enumerate(times):
+        now = np.abs(tracks.t - t) < 1e-6
+        seen.append((tracks.id[now], world_to_robot(tracks.xy[now], odometry[k])))
+    localizers = {
+        "odometry": make_localizer("odometry", first),
+        "crowd": _crowd_localizer(first, flow_map, cfg, seed),
+    }
+    estimates = _localize(times, odometry, seen, localizers)
+    return ReplayResult(None, times, truth, estimates["odometry"], estimates["crowd"])
+
+
+def _start(pose: ArrayLike | None) -> NDArray[np.float64]:
+    p = np.asarray(pose, dtype=np.float64).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise InputError(f"start_pose: expected finite (x, y, yaw), got {pose!r}")
+    return p
+
+
+def _crowd_localizer(
+    start_pose: NDArray[np.float64], flow_map: FlowMap, cfg: ReplayConfig, seed: int
+) -> Localizer:
+    """CrowdLocalizer started at `start_pose`, with the replay's filter and score."""
     model = FlowMatchingModel(flow_map, score=cfg.score, floor=cfg.floor, empty=cfg.empty)
-    crowd = make_localizer(
+    return make_localizer(
         "crowd",
-        truth[0],
+        start_pose,
         cfg.filter,
         flow=model,
         random_pose=free_cell_sampler(flow_map.grid, flow_map.cell_count > 0),
         seed=seed,
     )
-    drive = Drive({"crowd": crowd}, odometry[0])
-    estimates = np.empty_like(truth)
-    estimates[0] = crowd.estimate.pose
+
+
+def _localize(
+    times: NDArray[np.float64],
+    odometry: NDArray[np.float64],
+    seen: list[tuple[NDArray[np.int64], NDArray[np.float64]]],
+    localizers: dict[str, Localizer],
+) -> dict[str, NDArray[np.float64]]:
+    """Each localizer's estimate (T, 3) at each step, from the odometry (T, 3) and the
+    people seen at each step (ids, robot-frame positions (N, 2) m)."""
+    drive = Drive(localizers, odometry[0])
+    estimates = {name: np.empty_like(odometry) for name in localizers}
     for k, t in enumerate(times):
-        at_t = others & (np.abs(tracks.t - t) < 1e-6)
-        seen = at_t & (np.hypot(*(tracks.xy - truth[k, :2]).T) <= cfg.perception_range)
-        reading = Observation(
-            float(t),
-            tracks.id[seen],
-            world_to_robot(tracks.xy[seen], truth[k]),
-            np.zeros(0),
-            odometry[k],
-        )
-        estimates[k] = drive.step(reading).estimates["crowd"]
-    return ReplayResult(pid, times, truth, odometry, estimates)
+        ids, xy = seen[k]
+        step = drive.step(Observation(float(t), ids, xy, np.zeros(0), odometry[k]))
+        for name, pose in step.estimates.items():
+            estimates[name][k] = pose
+    return estimates
 
 
 def _headings(xy: NDArray[np.float64]) -> NDArray[np.float64]:
