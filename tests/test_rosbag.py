@@ -137,7 +137,7 @@ def test_bad_bags_name_the_problem(tmp_path: Path, episode):
     res = crowdmap(*args, "--people-topic", "/tracked_persons", "--odometry-topic", "/odom")
     assert res.returncode == 0, res.stderr
     res = crowdmap("map", bag, "--people-topic", "/people", "--out", tmp_path / "m2.npz")
-    assert res.returncode == 2 and "topics are for the rosbag format" in res.stderr
+    assert res.returncode == 2 and "topics and frames are for the rosbag format" in res.stderr
 
 
 def test_a_truncated_bag_is_one_line(tmp_path: Path, episode):
@@ -306,6 +306,12 @@ def test_tf_places_people_seen_in_a_tilted_sensor_frame(tmp_path: Path):
     assert len(rec.tracks.t) == 5
 
 
+def _corridor_map(tmp_path: Path) -> Path:
+    out = tmp_path / "corridor.npz"
+    assert crowdmap("map", "--out", out).returncode == 0
+    return out
+
+
 def test_tf_interpolates_a_moving_frame_above_the_odometry(tmp_path: Path):
     # people in "map"; map -> odom drifts from (0, 0) at 1 s to (2, 0) and 90 degrees at 3 s
     moves = [
@@ -317,6 +323,17 @@ def test_tf_interpolates_a_moving_frame_above_the_odometry(tmp_path: Path):
         s = t / 2  # share of the way from 1 s to 3 s (bag time 0 is 1 s)
         r, p = _rotation(s * np.pi / 2), np.array([2.0 * s, 0.0, 0.0])
         np.testing.assert_allclose(xy, (r.T @ (np.array([1.0, 2.0, 0.3]) - p))[:2], atol=1e-9)
+    # asked for in their own frame, they stay where the tracker put them
+    bag = Path(rec.tracks.source)
+    in_map = read_rosbag(bag, frame="map")
+    assert in_map.frame == "map" and in_map.odometry_frame == "odom"
+    np.testing.assert_allclose(in_map.tracks.xy, [[1.0, 2.0]] * 5)
+    res = crowdmap("map", bag, "--format", "rosbag", "--frame", "lab", "--out", tmp_path / "m.npz")
+    assert res.returncode == 2 and "cannot be placed in 'lab'" in res.stderr
+    with pytest.raises(InputError, match="a replay reads them in the odometry frame 'odom'"):
+        from crowdmap.experiments.replay import replay_bag
+
+        replay_bag(in_map, FlowMap.load(_corridor_map(tmp_path)), start_pose=(0, 0, 0))
 
 
 def test_tf_without_odometry_reads_people_in_the_fixed_frame_above_them(tmp_path: Path):

@@ -87,16 +87,25 @@ OdometryTopicOpt = Annotated[
         show_default=False,
     ),
 ]
+BagFrameOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--frame",
+        help="rosbag: the frame to read the people in, one tf connects to theirs, e.g. map "
+        "(default: the odometry frame).",
+        show_default=False,
+    ),
+]
 
 
 def _load_tracks(
     paths: list[Path],
     fmt: str,
     frame_rate: float | None,
-    topics: tuple[str | None, str | None] = (None, None),
+    topics: tuple[str | None, str | None, str | None] = (None, None, None),
 ) -> list[Tracks]:
     return [
-        read_tracks(p, fmt, frame_rate, *topics)
+        read_tracks(p, fmt, frame_rate, *topics)  # topics: people, odometry, frame
         for p in tqdm(paths, desc="reading", unit="file", disable=None, leave=False)
     ]
 
@@ -110,6 +119,7 @@ def map_command(
     frame_rate: FrameRateOpt = None,
     people_topic: PeopleTopicOpt = None,
     odometry_topic: OdometryTopicOpt = None,
+    frame: BagFrameOpt = None,
     dt: Annotated[float, typer.Option("--dt", help="Observation window Δt, s.")] = 1.0,
     stride: Annotated[
         float | None,
@@ -221,7 +231,9 @@ def map_command(
         borrow_neighbours=borrow_neighbours,
     )
     if data:
-        all_tracks = _load_tracks(data, fmt.value, frame_rate, (people_topic, odometry_topic))
+        all_tracks = _load_tracks(
+            data, fmt.value, frame_rate, (people_topic, odometry_topic, frame)
+        )
     else:
         all_tracks = [two_lane_corridor(seed=seed)]
         typer.echo(f"no DATA given: mapping a {all_tracks[0].source}")
@@ -269,6 +281,7 @@ def evaluate_map_command(
     frame_rate: FrameRateOpt = None,
     people_topic: PeopleTopicOpt = None,
     odometry_topic: OdometryTopicOpt = None,
+    frame: BagFrameOpt = None,
     start: Annotated[
         float | None,
         typer.Option(
@@ -303,7 +316,9 @@ def evaluate_map_command(
     obs = np.concatenate(
         [
             observations_from_tracks(t, dt=dt, start=start)
-            for t in _load_tracks(data, fmt.value, frame_rate, (people_topic, odometry_topic))
+            for t in _load_tracks(
+                data, fmt.value, frame_rate, (people_topic, odometry_topic, frame)
+            )
         ]
     )
     score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt)

@@ -23,6 +23,7 @@ def read_tracks(
     frame_rate: float | None = None,
     people_topic: str | None = None,
     odometry_topic: str | None = None,
+    frame: str | None = None,
 ) -> Tracks:
     """Read a recording in one of `FORMATS`.
 
@@ -38,8 +39,9 @@ def read_tracks(
     frame_rate
         Frame numbers per second, Hz. Optional for ``obsmat`` (default 25), required for
         ``fidxy``, refused for ``atc`` and ``rosbag`` (their time is in seconds).
-    people_topic, odometry_topic
-        ``rosbag`` only: the topics to read (None: the bag's only one of each type).
+    people_topic, odometry_topic, frame
+        ``rosbag`` only: the topics to read and the frame to return the people in (see
+        `crowdmap.datasets.rosbag.read_rosbag`).
 
     Raises
     ------
@@ -51,8 +53,8 @@ def read_tracks(
         raise InputError(f"format: expected one of {', '.join(FORMATS)}, got {format!r}")
     if not p.exists():
         raise file_error(p, None, "no such file or folder")
-    if format != "rosbag" and (people_topic is not None or odometry_topic is not None):
-        raise InputError(f"{p}: topics are for the rosbag format, not {format!r}")
+    if format != "rosbag" and (people_topic, odometry_topic, frame) != (None, None, None):
+        raise InputError(f"{p}: topics and frames are for the rosbag format, not {format!r}")
     if format == "obsmat":
         return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
     if format == "rosbag":
@@ -60,7 +62,7 @@ def read_tracks(
             raise InputError(f"{p}: a ROS bag's time is in seconds; drop the frame rate")
         from crowdmap.datasets.rosbag import read_rosbag
 
-        return read_rosbag(p, people_topic, odometry_topic).tracks
+        return read_rosbag(p, people_topic, odometry_topic, frame=frame).tracks
     if format == "atc":
         if frame_rate is not None:
             raise InputError(f"{p}: the atc format's time is in seconds; drop the frame rate")

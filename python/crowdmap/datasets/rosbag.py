@@ -105,8 +105,8 @@ class BagRecording:
         [t s, x m, y m, yaw rad] of the robot in the odometry frame (empty without an
         odometry topic).
     frame
-        The frame of the people: the odometry frame, or without odometry the topmost
-        frame above the people's in tf.
+        The frame of the people: the one asked for, else the odometry frame, else the
+        topmost frame above the people's in tf.
     scan_time : (S,)
         Times of the laser scans, s (empty without a scan topic).
     scans : (S, B)
@@ -126,6 +126,7 @@ class BagRecording:
     scans: NDArray[np.float64]
     scan_angles: NDArray[np.float64]
     truth: NDArray[np.float64]
+    odometry_frame: str = ""
 
 
 def read_rosbag(
@@ -134,6 +135,7 @@ def read_rosbag(
     odometry_topic: str | None = None,
     scan_topic: str | None = None,
     truth_topic: str | None = None,
+    frame: str | None = None,
 ) -> BagRecording:
     """Read tracked people and odometry from a ROS 2 bag (see the module docstring).
 
@@ -150,6 +152,10 @@ def read_rosbag(
     truth_topic
         An `ODOMETRY` topic with the robot's true pose (a simulator's or motion
         capture's), read into `BagRecording.truth`; None reads none.
+    frame
+        The frame to return the people in (a fixed frame tf connects to theirs, such as
+        ``map``); None: the odometry frame, or without odometry the topmost frame above
+        the people's.
 
     Raises
     ------
@@ -233,7 +239,7 @@ def read_rosbag(
     t0 = min(min(g[0] for g in groups), odometry[:, 0].min() if len(odometry) else math.inf)
     odometry[:, 0] -= t0
     tree = _tree(p, transforms, t0, odometry, odo_frames)
-    target = odo_frames[0] if odo_frames else tree.root(groups[0][1])
+    target = frame or (odo_frames[0] if odo_frames else tree.root(groups[0][1]))
     if target in ROBOT_FRAMES:
         raise file_error(
             p,
@@ -250,6 +256,7 @@ def read_rosbag(
         np.array([r for _, r in scan_rows]) if scan_rows else np.zeros((0, beams)),
         np.zeros(0) if angles is None else angles,
         np.array(truth_rows, dtype=np.float64).reshape(-1, 4) - [t0, 0.0, 0.0, 0.0],
+        odo_frames[0] if odo_frames else "",
     )
 
 

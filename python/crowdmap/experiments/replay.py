@@ -182,6 +182,11 @@ def replay_bag(
     odo_table, tracks = recording.odometry, recording.tracks
     if len(odo_table) < 2:
         raise InputError(f"{tracks.source}: replaying a bag needs its odometry topic")
+    if recording.frame != recording.odometry_frame:
+        raise InputError(
+            f"{tracks.source}: the people are in {recording.frame!r}; a replay reads them in "
+            f"the odometry frame {recording.odometry_frame!r}"
+        )
     times = np.unique(tracks.t[(tracks.t >= start) & (tracks.t <= odo_table[-1, 0])])
     times = times[times >= odo_table[0, 0]]
     if len(times) < 3:
