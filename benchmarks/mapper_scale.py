@@ -17,7 +17,8 @@ imported; numpy is single-threaded here), it times:
    clusters, the clustering's worst case) and "lanes" (in 2 m bands, alternately east
    and west, direction noise 0.3 rad, speed 1.2 +- 0.2 m/s: one or two flows per cell);
 2. update: on that map, `partial_fit` of ``--update`` more movements followed by
-   `flow_map`, median and range of ``--repeat`` runs, ms;
+   `flow_map` (which copies the map) and by `flow_map(copy=False)` (which hands out
+   read-only views it updates in place), median and range of ``--repeat`` runs each, ms;
 3. ATC day: if the ATC tracks are there, the train tracks of every hour (read once,
    untimed), turned into 1 s movements with their times (`observations_from_tracks`) and
    fed hour by hour into one mapper (1 m cells centred on integer coordinates, as in
@@ -78,14 +79,18 @@ def ingest(mapper: CrowdMapper, obs: NDArray[np.float64], chunk: int) -> tuple[f
 
 
 def updates(
-    mapper: CrowdMapper, args: argparse.Namespace, kind: str, rng: np.random.Generator
+    mapper: CrowdMapper,
+    args: argparse.Namespace,
+    kind: str,
+    rng: np.random.Generator,
+    copy: bool,
 ) -> list[float]:
-    """ms of partial_fit(args.update movements) + flow_map, args.repeat times."""
+    """ms of partial_fit(args.update movements) + flow_map(copy=copy), args.repeat times."""
     out = []
     for _ in range(args.repeat):
         obs = movements(args.update, args.width, args.height, kind, rng)
         start = time.perf_counter()
-        mapper.partial_fit(obs).flow_map()
+        mapper.partial_fit(obs).flow_map(copy=copy)
         out.append(1e3 * (time.perf_counter() - start))
     return out
 
@@ -146,10 +151,9 @@ def main() -> None:
         obs = movements(args.movements, args.width, args.height, kind, rng)
         mapper = CrowdMapper(resolution=args.resolution, extent=extent)
         feed, first_map = ingest(mapper, obs, args.chunk)
-        small = updates(mapper, args, kind, rng)
+        small = {copy: updates(mapper, args, kind, rng, copy) for copy in (True, False)}
         rate = args.movements / feed
         rate_map = args.movements / (feed + first_map)
-        median = statistics.median(small)
         print(
             f"| {kind + ': ingest (partial_fit calls)':62s} | {rate:>18,.0f} mov/s "
             f"| {'>= 5,000,000':>12s} "
@@ -159,12 +163,15 @@ def main() -> None:
             f"| {kind + f': ingest + final flow_map ({first_map:.2f} s)':62s} | "
             f"{rate_map:>18,.0f} mov/s | {'':>12s} | |"
         )
-        label = f"{kind}: partial_fit({args.update:,}) + flow_map, median of {args.repeat}"
-        print(
-            f"| {label:62s} | {median:>9.2f} ms ({min(small):.1f}-{max(small):.1f}) "
-            f"| {'<= 5 ms':>12s} "
-            f"| {verdict(median <= UPDATE_TARGET, f'{median / UPDATE_TARGET:.1f}x of it')} |"
-        )
+        for copy, times in small.items():
+            median = statistics.median(times)
+            call = "flow_map()" if copy else "flow_map(copy=False)"
+            label = f"{kind}: partial_fit({args.update:,}) + {call}, median of {args.repeat}"
+            print(
+                f"| {label:62s} | {median:>9.2f} ms ({min(times):.1f}-{max(times):.1f}) "
+                f"| {'<= 5 ms':>12s} "
+                f"| {verdict(median <= UPDATE_TARGET, f'{median / UPDATE_TARGET:.1f}x of it')} |"
+            )
     for half_life in (None, 1800.0):
         day = atc_day(args.atc_root, half_life)
         label = "no forgetting" if half_life is None else f"half_life {half_life:g} s"

@@ -152,6 +152,10 @@ impl DenseIndex {
     }
 }
 
+/// A cell's sample is first allocated for this many movements (then doubles up to the
+/// cap).
+const FIRST_CAPACITY: usize = 16;
+
 /// How many movements ahead `CellStore::ingest` prefetches a cell's sample end.
 const PREFETCH_AHEAD: usize = 8;
 
@@ -414,6 +418,10 @@ impl CellStore {
 fn offer(cell: &mut Cell, new: Sample, cap: usize, kind: KeyKind) {
     let sample = &mut cell.sample;
     if sample.len() < cap {
+        if sample.capacity() == 0 {
+            // Vec would start at 4 and double: most of a busy cell's reallocations
+            sample.reserve_exact(FIRST_CAPACITY.min(cap));
+        }
         sample.push(new);
         if sample.len() == cap {
             cell.last = last_of(sample, kind);

@@ -18,6 +18,7 @@ pub mod flow;
 pub mod grid8;
 pub mod kmeans;
 pub mod lidar;
+pub mod modes;
 mod par;
 mod planning_bindings;
 
@@ -161,53 +162,104 @@ fn kmeans_cells<'py>(
     ))
 }
 
-/// Each point's nearest centre among its cell's first `n[c]` (see `_core.pyi`).
+type ModesOutput<'py> = (
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<i64>>,
+    Bound<'py, PyArray2<i64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+);
+
+/// Each cell's modes from its chosen clustering (see `_core.pyi` and `src/modes.rs`).
 #[pyfunction]
-fn nearest_centers<'py>(
+#[pyo3(signature = (
+    points, offsets, centers, counts, mean_speed, median=false, eight=false,
+    default_speed_std=0.3, min_speed_std=0.05,
+))]
+#[allow(clippy::too_many_arguments)] // mirrors the Python keyword arguments one to one
+fn cell_modes<'py>(
     py: Python<'py>,
     points: PyReadonlyArray2<'py, f64>,
     offsets: PyReadonlyArray1<'py, i64>,
     centers: PyReadonlyArray3<'py, f64>,
-    n: PyReadonlyArray1<'py, i64>,
-) -> PyResult<Bound<'py, PyArray1<i64>>> {
-    let (p, o, c, n) = (
-        points.as_array(),
-        offsets.as_array(),
-        centers.as_array(),
-        n.as_array(),
-    );
+    counts: PyReadonlyArray2<'py, i64>,
+    mean_speed: PyReadonlyArray2<'py, f64>,
+    median: bool,
+    eight: bool,
+    default_speed_std: f64,
+    min_speed_std: f64,
+) -> PyResult<ModesOutput<'py>> {
+    let (p, o, c) = (points.as_array(), offsets.as_array(), centers.as_array());
+    let (n_count, s) = (counts.as_array(), mean_speed.as_array());
     let (cells, k, two) = c.dim();
     let bad_offsets = o.len() != cells + 1
         || o.first() != Some(&0)
         || o.last().is_none_or(|&last| last as usize != p.nrows())
         || o.windows(2).into_iter().any(|w| w[1] < w[0]);
-    let bad_n = n.len() != cells || n.iter().any(|&m| m < 1 || m as usize > k);
-    if p.ncols() != 2 || two != 2 || bad_offsets || bad_n {
+    let empty_cell =
+        (0..cells).any(|cell| o[cell + 1] == o[cell] || n_count.row(cell).iter().all(|&m| m <= 0));
+    if p.ncols() != 2
+        || two != 2
+        || k == 0
+        || bad_offsets
+        || n_count.dim() != (cells, k)
+        || s.dim() != (cells, k)
+        || empty_cell
+    {
         return Err(PyValueError::new_err(
-            "points, offsets, centers, n: expected (N, 2), (C + 1,) from 0 to N, never \
-             decreasing, (C, K, 2) and (C,) in 1..=K",
+            "points, offsets, centers, counts, mean_speed: expected (N, 2), (C + 1,) from 0 \
+             to N, increasing, (C, K, 2), (C, K) with a positive count per cell, and (C, K)",
         ));
     }
-    let mut out = Vec::with_capacity(p.nrows());
-    for cell in 0..cells {
-        for i in o[cell] as usize..o[cell + 1] as usize {
-            let (x, y) = (p[[i, 0]], p[[i, 1]]);
-            // the squares summed as numpy's ((x - cx) ** 2 + (y - cy) ** 2); first on a tie
-            let d2 = |j: usize| {
-                let (dx, dy) = (x - c[[cell, j, 0]], y - c[[cell, j, 1]]);
-                dx * dx + dy * dy
-            };
-            let (mut best, mut label) = (d2(0), 0);
-            for j in 1..n[cell] as usize {
-                let d = d2(j);
-                if d < best {
-                    (best, label) = (d, j);
-                }
-            }
-            out.push(label as i64);
-        }
-    }
-    Ok(out.into_pyarray(py))
+    let pts = rows_of::<2>(&p);
+    let flat_centers: Vec<[f64; 2]> = c
+        .outer_iter()
+        .flat_map(|cell| {
+            cell.rows()
+                .into_iter()
+                .map(|r| [r[0], r[1]])
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let flat_counts: Vec<i64> = n_count.iter().copied().collect();
+    let flat_speed: Vec<f64> = s.iter().copied().collect();
+    let clusterings: Vec<modes::Clustering<'_>> = (0..cells)
+        .map(|cell| modes::Clustering {
+            centers: &flat_centers[cell * k..(cell + 1) * k],
+            counts: &flat_counts[cell * k..(cell + 1) * k],
+            mean_speed: &flat_speed[cell * k..(cell + 1) * k],
+        })
+        .collect();
+    let offsets: Vec<usize> = o.iter().map(|&v| v as usize).collect();
+    let options = modes::ModeOptions {
+        median,
+        eight,
+        default_speed_std,
+        min_speed_std,
+    };
+    let out = modes::cells_modes(&pts, &offsets, &clusterings, k, options);
+    let floats = |f: fn(&modes::CellModes) -> &Vec<f64>| {
+        let flat: Vec<f64> = out.iter().flat_map(|m| f(m).iter().copied()).collect();
+        Array2::from_shape_vec((cells, k), flat).expect("k per cell")
+    };
+    let ints = |f: fn(&modes::CellModes) -> &Vec<i64>| {
+        let flat: Vec<i64> = out.iter().flat_map(|m| f(m).iter().copied()).collect();
+        Array2::from_shape_vec((cells, k), flat).expect("k per cell")
+    };
+    let n: Vec<i64> = out.iter().map(|m| m.n as i64).collect();
+    Ok((
+        n.into_pyarray(py),
+        floats(|m| &m.angle).into_pyarray(py),
+        floats(|m| &m.speed).into_pyarray(py),
+        floats(|m| &m.weight).into_pyarray(py),
+        ints(|m| &m.count).into_pyarray(py),
+        ints(|m| &m.members).into_pyarray(py),
+        floats(|m| &m.resultant).into_pyarray(py),
+        floats(|m| &m.speed_std).into_pyarray(py),
+    ))
 }
 
 /// Apply an elbow rule to precomputed WSS values (see `_core.pyi`).
@@ -490,7 +542,7 @@ fn contiguous<'a, D: numpy::ndarray::Dimension>(
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kmeans_cells, m)?)?;
     m.add_function(wrap_pyfunction!(select_k, m)?)?;
-    m.add_function(wrap_pyfunction!(nearest_centers, m)?)?;
+    m.add_function(wrap_pyfunction!(cell_modes, m)?)?;
     m.add_function(wrap_pyfunction!(flow_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(flow_mixture_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(flow_group_count, m)?)?;

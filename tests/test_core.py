@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from crowdmap import _core
+from crowdmap.geometry import wrap_angle
 
 
 def blobs(rng: np.random.Generator, centers, sizes, spread: float = 0.05) -> np.ndarray:
@@ -246,18 +247,74 @@ def test_bad_points_shape():
         )
 
 
-def test_nearest_centers_is_numpys_argmin_within_each_cell():
-    rng = np.random.default_rng(4)
-    sizes = np.array([5, 0, 17, 1])
-    n = np.array([3, 1, 4, 2])
+def _modes_by_numpy(points, centers, counts, mean_speed, median, eight):
+    """One cell's modes written out in numpy, the reference for `_core.cell_modes`."""
+    valid = counts > 0
+    c, n_, s = centers[valid], counts[valid], mean_speed[valid]
+    d2 = np.sum((points[:, None, :] - c[None]) ** 2, axis=2)
+    label = np.argmin(d2, axis=1)  # the first centre on a tie
+    direction = np.arctan2(points[:, 1], points[:, 0])
+    angle = np.arctan2(c[:, 1], c[:, 0])
+    angle = np.where(angle <= -np.pi, angle + 2 * np.pi, angle)
+    weight = n_ / n_.sum()
+    if median:
+        for m in range(angle.size):
+            a = direction[label == m]
+            if a.size:
+                cost = np.array([np.abs(wrap_angle(ai - a)).sum() for ai in a])
+                angle[m] = a[np.flatnonzero(cost <= cost.min() + 1e-9)[0]]  # ties: the first
+    if eight:
+        sector = np.mod(np.round(angle / (np.pi / 4)).astype(int), 8)
+        groups = np.unique(sector)
+        cnt = np.array([n_[sector == g].sum() for g in groups])
+        spd = np.array([(s * n_)[sector == g].sum() for g in groups]) / cnt
+        wgt = np.array([weight[sector == g].sum() for g in groups])
+        order = np.argsort(-cnt, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        label = rank[np.searchsorted(groups, sector[label])]
+        angle = wrap_angle(groups[order] * np.pi / 4)
+        n_, s, weight = cnt[order], spd[order], wgt[order]
+    speed = np.hypot(points[:, 0], points[:, 1])
+    members = np.bincount(label, minlength=angle.size)
+    resultant = np.array(
+        [
+            np.mean(np.cos(direction[label == m] - angle[m])) if members[m] else 0.0
+            for m in range(angle.size)
+        ]
+    )
+    std = np.array(
+        [
+            max(np.std(speed[label == m], ddof=1) if members[m] > 1 else 0.3, 0.05)
+            for m in range(angle.size)
+        ]
+    )
+    return angle, s, weight, n_, members, resultant, std
+
+
+@pytest.mark.parametrize(
+    ("median", "eight"), [(False, False), (True, False), (False, True), (True, True)]
+)
+def test_cell_modes_match_a_numpy_reference(median, eight):
+    rng = np.random.default_rng(5)
+    k = 4
+    sizes = rng.integers(1, 40, size=30)
     offsets = np.concatenate(([0], np.cumsum(sizes)))
-    points = np.round(rng.normal(size=(sizes.sum(), 2)), 1)  # rounded: tied distances
-    centers = np.round(rng.normal(size=(4, 4, 2)), 1)
-    centers[2, 3] = centers[2, 1]  # two equal centres: the first wins
-    got = _core.nearest_centers(points, offsets, centers, n)
-    for c in range(4):
+    points = rng.normal(size=(sizes.sum(), 2))
+    centers = rng.normal(size=(30, k, 2))
+    counts = np.sort(rng.integers(0, 9, size=(30, k)), axis=1)[:, ::-1].copy()
+    counts[:, 0] += 1  # every cell has a cluster
+    centers[3, 1] = centers[3, 0]  # equal centres: the first wins
+    mean_speed = rng.uniform(0.3, 2.0, size=(30, k))
+    got = _core.cell_modes(points, offsets, centers, counts, mean_speed, median=median, eight=eight)
+    n = got[0]
+    for c in range(30):
         p = points[offsets[c] : offsets[c + 1]]
-        d2 = np.sum((p[:, None, :] - centers[c, None, : n[c]]) ** 2, axis=2)
-        np.testing.assert_array_equal(got[offsets[c] : offsets[c + 1]], np.argmin(d2, axis=1))
-    with pytest.raises(ValueError):
-        _core.nearest_centers(points, offsets, centers, np.array([0, 1, 1, 1]))
+        want = _modes_by_numpy(p, centers[c], counts[c], mean_speed[c], median, eight)
+        assert n[c] == want[0].size
+        for layer, expected in zip(got[1:], want, strict=True):
+            np.testing.assert_allclose(layer[c, : n[c]], expected, rtol=1e-12, atol=1e-12)
+            pad = layer[c, n[c] :]
+            assert np.all(pad == 0) if pad.dtype.kind == "i" else np.all(np.isnan(pad))
+    with pytest.raises(ValueError):  # a cell without a cluster
+        _core.cell_modes(points, offsets, centers, np.zeros_like(counts), mean_speed)

@@ -803,6 +803,25 @@ def test_maps_are_the_same_however_the_feed_is_chunked(half_life, sparse):
         np.testing.assert_array_equal(again.mode_angle, maps[-1].mode_angle)
 
 
+def test_a_map_without_copies_is_a_read_only_view_the_mapper_updates():
+    obs, _ = clustered_obs(3000, seed=12)
+    extent = (-2.0, -1.0, 4.0, 4.0)
+    mapper = CrowdMapper(extent=extent, max_samples_per_cell=16)
+    live = mapper.partial_fit(obs[:1500]).flow_map(copy=False)
+    kept = mapper.flow_map()  # a copy, the same
+    for name in MAP_LAYERS:
+        np.testing.assert_array_equal(getattr(live, name), getattr(kept, name))
+        assert not getattr(live, name).flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        live.mode_angle[0, 0, 0] = 1.0
+    after = mapper.partial_fit(obs[1500:]).flow_map()
+    for name in MAP_LAYERS:  # the view followed the mapper; the copy did not
+        np.testing.assert_array_equal(getattr(live, name), getattr(after, name))
+    assert not np.array_equal(kept.cell_count, after.cell_count)
+    whole = CrowdMapper(extent=extent, max_samples_per_cell=16).partial_fit(obs).flow_map()
+    np.testing.assert_array_equal(live.mode_angle, whole.mode_angle)
+
+
 def _splitmix64(x: int) -> int:
     mask = 2**64 - 1
     z = (x + 0x9E3779B97F4A7C15) & mask

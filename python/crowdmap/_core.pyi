@@ -11,12 +11,12 @@ __all__ = [
     "__version__",
     "astar_cells",
     "astar_moves",
+    "cell_modes",
     "flow_group_count",
     "flow_log_likelihood",
     "flow_mixture_log_likelihood",
     "kmeans_cells",
     "lidar_log_likelihood",
-    "nearest_centers",
     "select_k",
 ]
 
@@ -87,19 +87,48 @@ def kmeans_cells(
         is out of range.
     """
 
-def nearest_centers(
+def cell_modes(
     points: NDArray[np.float64],
     offsets: NDArray[np.int64],
     centers: NDArray[np.float64],
-    n: NDArray[np.int64],
-) -> NDArray[np.int64]:
-    """Index of each point's nearest centre, shape (N,), int64.
+    counts: NDArray[np.int64],
+    mean_speed: NDArray[np.float64],
+    median: bool = False,
+    eight: bool = False,
+    default_speed_std: float = 0.3,
+    min_speed_std: float = 0.05,
+) -> tuple[
+    NDArray[np.int64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]:
+    """Each cell's flow modes from its chosen clustering, in parallel.
 
-    Cell ``c`` owns ``points[offsets[c]:offsets[c + 1]]`` ((N, 2); ``offsets`` (C + 1,)
-    from 0 to N, never decreasing) and the centres ``centers[c, :n[c]]`` ((C, K, 2); ``n``
-    (C,) in 1..K). Squared distances are summed as numpy's ``(x - cx) ** 2 + (y - cy) ** 2``
-    and the first centre wins a tie, as ``np.argmin`` does. ValueError on inconsistent
-    shapes.
+    Cell ``c`` owns the velocities ``points[offsets[c]:offsets[c + 1]]`` ((N, 2) m/s;
+    ``offsets`` (C + 1,) from 0 to N, increasing: no cell is empty) and the clusters
+    ``centers[c]`` ((C, K, 2) m/s), ``counts[c]`` ((C, K), members, largest first, at
+    least one positive) and ``mean_speed[c]`` ((C, K) m/s); clusters with count 0 are
+    skipped. Each point is labelled with its nearest centre (squared distances as numpy's
+    ``(x - cx) ** 2 + (y - cy) ** 2``, the first centre on a tie). A mode's direction is its
+    centre's, or with ``median`` the circular median of its members' directions (the member
+    direction with the smallest summed absolute angle to the others, the first in sample
+    order among those within 1e-9 rad of it, such as the two middle ones of an even
+    number); with ``eight`` the
+    directions are snapped to multiples of pi/4 (halves to even, as ``np.round``) and the
+    modes on one direction merged (counts and weights summed, speeds count-weighted),
+    heaviest first, ties by direction.
+
+    Returns, per cell, modes heaviest first, NaN (0 for counts) past a cell's ``n``: ``n``
+    (C,); then (C, K) each: direction (rad, (-pi, pi]), speed (m/s), weight (share of the
+    cell's clustered samples), count (as clustered), members (points labelled with the
+    mode), resultant (mean cos of member direction minus mode direction; 0 without
+    members) and speed std (ddof 1; ``default_speed_std`` below 2 members; at least
+    ``min_speed_std``), m/s. ValueError on inconsistent shapes.
     """
 
 def select_k(

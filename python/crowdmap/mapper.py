@@ -48,7 +48,7 @@ from crowdmap.flowmap import (
     FlowMap,
     kappa_from_resultant,
 )
-from crowdmap.geometry import angle_difference, wrap_angle
+from crowdmap.geometry import angle_difference
 from crowdmap.grid import Grid, cell_indices
 from crowdmap.tracks import Tracks
 
@@ -89,9 +89,10 @@ class CrowdMapper:
     mode_direction
         ``"mean"`` (default): a mode's direction is that of its K-means centre, the mean
         velocity of its members; ``"median"``: the circular median of its members'
-        directions. q̂ falls linearly with the angle to the direction, so the median is the
-        direction with the highest mean q̂ over the members, and one odd walker cannot pull
-        it; the mean can point between two flows that one mode has to cover.
+        directions (a member's direction; of two that tie, the first in the sample). q̂
+        falls linearly with the angle to the direction, so the median is the direction with
+        the highest mean q̂ over the members, and one odd walker cannot pull it; the mean
+        can point between two flows that one mode has to cover.
     half_life
         Exponential forgetting, s (None, the default: none). An observation of age a
         counts with weight 2^(-a / half_life) against the newest time fed: a busy cell's
@@ -135,7 +136,8 @@ class CrowdMapper:
         direction. 0 clusters all.
     max_samples_per_cell
         Bound on the sample each cell keeps (a uniform random sample of everything it was
-        fed, without replacement). Memory is at most 24 bytes times this per cell.
+        fed, without replacement). Memory is at most 48 bytes times this per cell, plus
+        about 100 bytes (room for 16 samples is allocated when a cell is first fed).
     n_init
         K-means restarts per K >= 2 (best WSS kept).
     max_iter
@@ -511,8 +513,17 @@ class CrowdMapper:
 
     # ---------------------------------------------------------------- the map
 
-    def flow_map(self) -> FlowMap:
+    def flow_map(self, copy: bool = True) -> FlowMap:
         """Cluster the cells that changed since the last call and return the whole map.
+
+        Parameters
+        ----------
+        copy
+            True (default): the map is the mapper's own copy, unchanged by whatever the
+            mapper is fed later. False: its layers are read-only views of the mapper's,
+            which the next `flow_map` call updates in place (only the cells that changed
+            are written), for a loop that replaces its map at every update; a grid that
+            grows, or `borrow_neighbours`, still gives new arrays.
 
         Returns
         -------
@@ -544,20 +555,24 @@ class CrowdMapper:
                 rr, cc = r - layers.row0, c - layers.col0
                 if 0 <= rr < rows and 0 <= cc < cols:
                     coverage[rr, cc] = seconds
-        # Copies: the map returned must not change when the mapper is fed more. The
-        # layers hold what FlowMap's checks ensure, so they are skipped (see `_Layers`).
+        # Copies unless asked not to: the map returned must not change when the mapper is
+        # fed more. The layers hold what FlowMap's checks ensure, so they are skipped
+        # (see `_Layers`).
         modes: list[Any] = [layers.angle, layers.speed, layers.weight, layers.count]
-        modes += [layers.kappa, layers.speed_std]
+        modes += [layers.kappa, layers.speed_std, layers.cell_count]
         if self.borrow_neighbours:
-            modes = _borrowed(modes, layers.cell_count)
-        angle, speed, weight, count, kappa, speed_std = (m.copy() for m in modes)
+            modes = [*_borrowed(modes[:6], layers.cell_count), modes[6]]
+        angle, speed, weight, count, kappa, speed_std, cell_count = (
+            m.copy() if copy else _read_only(m) for m in modes
+        )
+        coverage.flags.writeable = copy  # new at every call; read-only like the rest
         return FlowMap._trusted(
             grid,
             angle,
             speed,
             weight,
             count,
-            layers.cell_count.copy(),
+            cell_count,
             self._meta(),
             kappa,
             speed_std,
@@ -613,10 +628,11 @@ class CrowdMapper:
         keys, offsets, velocity, priority, time = self._store.take_dirty()
         if keys.shape[0] == 0:
             return
-        layers.clear(keys[:, 0] - layers.row0, keys[:, 1] - layers.col0)
         offsets, velocity = self._kept(offsets, velocity, priority, time)
         sizes = np.diff(offsets)
         busy = sizes >= self.min_observations
+        if not np.all(busy):  # the busy cells' every slot is written below
+            layers.clear(keys[~busy, 0] - layers.row0, keys[~busy, 1] - layers.col0)
         if not np.any(busy):
             return
         keys, sizes = keys[busy], sizes[busy]
@@ -639,20 +655,22 @@ class CrowdMapper:
         if by_q:
             chosen = np.minimum(self._k_by_held_out_q(velocity, offsets, seeds), chosen)
         cells = np.arange(keys.shape[0])
-        modes = _modes(
+        _, angle, speed, weight, count, members, resultant, speed_std = _core.cell_modes(
+            velocity,
+            offsets,
             centers[cells, chosen - 1],
             counts[cells, chosen - 1],
             mean_speed[cells, chosen - 1],
-            chosen,
-            velocity,
-            sizes,
+            median=self.mode_direction == "median",
+            eight=self.directions == "8",
+            default_speed_std=DEFAULT_SPEED_STD,
+            min_speed_std=SPEED_STD_MIN,
         )
-        if self.mode_direction == "median":
-            modes.angle = _median_directions(velocity, modes.labels, modes.angle)
-        if self.directions == "8":
-            modes = _snap_to_eight(modes)
-        kappa, speed_std = _spreads(velocity, modes.labels, modes.angle)
-        layers.write(keys[:, 0] - layers.row0, keys[:, 1] - layers.col0, modes, kappa, speed_std)
+        present = count > 0
+        kappa = np.where(members > 0, kappa_from_resultant(resultant, members), DEFAULT_KAPPA)
+        kappa[~present] = np.nan
+        rows, cols = keys[:, 0] - layers.row0, keys[:, 1] - layers.col0
+        layers.write(rows, cols, angle, speed, weight, count, kappa, speed_std)
 
     def _k_by_held_out_q(
         self, velocity: _F64, offsets: NDArray[np.int64], seeds: NDArray[np.uint64]
@@ -800,25 +818,6 @@ def select_k(
 
 
 @dataclass
-class _Modes:
-    """Modes of C cells, concatenated cell by cell (heaviest first within a cell), and
-    the label of each sample: the index, into these arrays, of its mode."""
-
-    angle: _F64  # (M,), rad
-    speed: _F64  # (M,), m/s
-    weight: _F64  # (M,)
-    count: NDArray[np.int64]  # (M,)
-    n: NDArray[np.int64]  # (C,), modes per cell
-    labels: NDArray[np.intp]  # (N,)
-
-    def cell_and_slot(self) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
-        """Each mode's cell (0..C) and its slot within the cell's modes, shapes (M,)."""
-        cell = np.repeat(np.arange(self.n.size), self.n)
-        first = np.cumsum(self.n) - self.n
-        return cell, np.arange(cell.size) - first[cell]
-
-
-@dataclass
 class _Layers:
     """The map's arrays on a grid whose cell (0, 0) has the mapper's key (row0, col0).
 
@@ -872,121 +871,20 @@ class _Layers:
         self,
         rows: NDArray[np.int64],
         cols: NDArray[np.int64],
-        modes: _Modes,
-        kappa: _F64,
-        speed_std: _F64,
+        *layers: NDArray[Any],
     ) -> None:
-        """Write the modes of the cells at grid indices (rows, cols) (shapes (C,), cleared
-        before), with their spreads (shapes (M,))."""
-        cell, slot = modes.cell_and_slot()
-        at = rows[cell], cols[cell], slot
-        self.angle[at], self.speed[at], self.weight[at] = modes.angle, modes.speed, modes.weight
-        self.count[at], self.kappa[at], self.speed_std[at] = modes.count, kappa, speed_std
+        """Write the cells at grid indices (rows, cols) (shapes (C,)): their angle, speed,
+        weight, count, kappa and speed_std, each (C, K), NaN (0 for counts) past a cell's
+        modes."""
+        for name, values in zip(_Layers.NAMES[:6], layers, strict=True):
+            getattr(self, name)[rows, cols] = values
 
 
-def _modes(
-    centers: NDArray[np.float64],
-    counts: NDArray[np.int64],
-    mean_speed: NDArray[np.float64],
-    chosen: NDArray[np.int64],
-    velocity: NDArray[np.float64],
-    sizes: NDArray[np.int64],
-) -> _Modes:
-    """Modes of C cells from their chosen clusterings, heaviest first, and the label of
-    each sample velocity: its nearest centre.
-
-    Parameters
-    ----------
-    centers, counts, mean_speed
-        Shapes (C, K, 2), (C, K), (C, K): the clustering with ``chosen[c]`` clusters of
-        each cell (slots beyond it are ignored), m/s.
-    chosen
-        Shape (C,), clusters per cell, >= 1.
-    velocity
-        Shape (N, 2), m/s: the cells' samples, cell by cell; cell c has ``sizes[c]``.
-    """
-    k = counts.shape[1]
-    valid = (np.arange(k) < chosen[:, None]) & (counts > 0)
-    # heaviest first, ties in the core's order (a stable sort); absent slots last
-    order = np.argsort(np.where(valid, -counts, 1), axis=1, kind="stable")
-    valid = np.take_along_axis(valid, order, axis=1)
-    counts = np.take_along_axis(counts, order, axis=1)
-    cx = np.take_along_axis(centers[..., 0], order, axis=1)
-    cy = np.take_along_axis(centers[..., 1], order, axis=1)
-    n = np.count_nonzero(valid, axis=1)
-    total = np.where(valid, counts, 0).sum(axis=1)
-    count = counts[valid]
-    cell = np.repeat(np.arange(n.size), sizes)
-    offsets = np.concatenate(([0], np.cumsum(sizes)))
-    label = _core.nearest_centers(velocity, offsets, np.stack((cx, cy), axis=-1), n)
-    first = np.cumsum(n) - n
-    return _Modes(
-        angle=wrap_angle(np.arctan2(cy[valid], cx[valid])),
-        speed=np.take_along_axis(mean_speed, order, axis=1)[valid],
-        weight=count / np.repeat(total, n),
-        count=count,
-        n=n.astype(np.int64),
-        labels=first[cell] + label,
-    )
-
-
-def _median_directions(
-    velocity: NDArray[np.float64], labels: NDArray[np.intp], angle: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Per mode, the circular median of its members' directions: the member direction
-    with the smallest summed absolute angle to the others (`angle` where a mode has no
-    members). Shapes (N, 2) m/s, (N,), (M,) rad."""
-    direction = np.arctan2(velocity[:, 1], velocity[:, 0])
-    out = angle.copy()
-    order = np.argsort(labels, kind="stable")  # members of a mode in sample order
-    bounds = np.searchsorted(labels[order], np.arange(angle.size + 1))
-    for j in np.flatnonzero(np.diff(bounds)):
-        a = direction[order[bounds[j] : bounds[j + 1]]]
-        cost = np.abs(wrap_angle(a[:, None] - a[None, :])).sum(axis=1)
-        out[j] = a[int(np.argmin(cost))]
-    return out
-
-
-def _spreads(
-    velocity: NDArray[np.float64], labels: NDArray[np.intp], angle: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per mode: von Mises concentration of its members' directions about `angle` and the
-    std of their speeds, m/s (see the module docstring). Shapes (N, 2) m/s, (N,), (M,)."""
-    k = angle.size
-    speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    direction = np.arctan2(velocity[:, 1], velocity[:, 0])
-    n = np.bincount(labels, minlength=k).astype(np.float64)
-    safe = np.maximum(n, 1.0)
-    r_bar = np.bincount(labels, weights=np.cos(direction - angle[labels]), minlength=k) / safe
-    kappa = np.where(n > 0, kappa_from_resultant(r_bar, n), DEFAULT_KAPPA)
-    mean = np.bincount(labels, weights=speed, minlength=k) / safe
-    ss = np.bincount(labels, weights=(speed - mean[labels]) ** 2, minlength=k)
-    std = np.where(n > 1, np.sqrt(ss / np.maximum(n - 1, 1.0)), DEFAULT_SPEED_STD)
-    return kappa, np.maximum(std, SPEED_STD_MIN)
-
-
-def _snap_to_eight(modes: _Modes) -> _Modes:
-    """Snap mode directions to multiples of pi/4, merge a cell's modes that coincide
-    (heaviest first, ties by direction) and relabel the samples accordingly."""
-    cell, _ = modes.cell_and_slot()
-    sector = np.mod(np.round(modes.angle / (np.pi / 4)).astype(np.int64), 8)
-    group, inverse = np.unique(cell * 8 + sector, return_inverse=True)
-    merged_count = np.bincount(inverse, weights=modes.count).astype(np.int64)
-    merged_speed = np.bincount(inverse, weights=modes.speed * modes.count) / merged_count
-    merged_weight = np.bincount(inverse, weights=modes.weight).astype(np.float64, copy=False)
-    group_cell, out_sector = group // 8, group % 8
-    order = np.lexsort((-merged_count, group_cell))  # stable: ties keep sector order
-    merged_angle = wrap_angle(out_sector * (np.pi / 4))
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return _Modes(
-        angle=merged_angle[order],
-        speed=merged_speed[order],
-        weight=merged_weight[order],
-        count=merged_count[order],
-        n=np.bincount(group_cell, minlength=modes.n.size).astype(np.int64),
-        labels=rank[inverse[modes.labels]],
-    )
+def _read_only(a: NDArray[Any]) -> NDArray[Any]:
+    """A read-only view of `a` (which stays writable to its owner)."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def _union(
