@@ -215,17 +215,12 @@ fn cell_modes<'py>(
         ));
     }
     let pts = rows_of::<2>(&p);
-    let flat_centers: Vec<[f64; 2]> = c
-        .outer_iter()
-        .flat_map(|cell| {
-            cell.rows()
-                .into_iter()
-                .map(|r| [r[0], r[1]])
-                .collect::<Vec<_>>()
-        })
+    let flat_centers: Vec<[f64; 2]> = contiguous(&c)
+        .chunks_exact(2)
+        .map(|xy| [xy[0], xy[1]])
         .collect();
     let flat_counts: Vec<i64> = n_count.iter().copied().collect();
-    let flat_speed: Vec<f64> = s.iter().copied().collect();
+    let flat_speed = contiguous(&s);
     let clusterings: Vec<modes::Clustering<'_>> = (0..cells)
         .map(|cell| modes::Clustering {
             centers: &flat_centers[cell * k..(cell + 1) * k],

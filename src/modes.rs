@@ -101,16 +101,17 @@ pub fn cell_modes(
         })
         .collect();
     let total: i64 = slots.iter().map(|&j| cl.counts[j]).sum();
-    let mut angle: Vec<f64> = slots
-        .iter()
-        .map(|&j| wrap(cl.centers[j][1].atan2(cl.centers[j][0])))
-        .collect();
-    let mut speed: Vec<f64> = slots.iter().map(|&j| cl.mean_speed[j]).collect();
-    let mut weight: Vec<f64> = slots
-        .iter()
-        .map(|&j| cl.counts[j] as f64 / total as f64)
-        .collect();
-    let mut count: Vec<i64> = slots.iter().map(|&j| cl.counts[j]).collect();
+    // every per-mode vector is made with room for `max_k`, so padding never reallocates
+    let per_mode = |f: &dyn Fn(usize) -> f64| -> Vec<f64> {
+        let mut v = Vec::with_capacity(max_k);
+        v.extend(slots.iter().map(|&j| f(j)));
+        v
+    };
+    let mut angle = per_mode(&|j| wrap(cl.centers[j][1].atan2(cl.centers[j][0])));
+    let mut speed = per_mode(&|j| cl.mean_speed[j]);
+    let mut weight = per_mode(&|j| cl.counts[j] as f64 / total as f64);
+    let mut count: Vec<i64> = Vec::with_capacity(max_k);
+    count.extend(slots.iter().map(|&j| cl.counts[j]));
     if options.median {
         let direction: Vec<f64> = points.iter().map(|&[x, y]| y.atan2(x)).collect();
         for (m, a) in angle.iter_mut().enumerate() {
@@ -175,51 +176,46 @@ pub fn cell_modes(
         count = order.iter().map(|&g| merged_count[g]).collect();
     }
     let n = angle.len();
-    let mut members = vec![0i64; n];
-    let mut cos_sum = vec![0.0; n];
-    let mut speed_sum = vec![0.0; n];
-    let norms: Vec<f64> = points
-        .iter()
-        .map(|&[x, y]| (x * x + y * y).sqrt())
-        .collect();
+    let mut members = vec![0i64; max_k];
+    let mut resultant = vec![0.0; max_k]; // sums of cosines, then their means
+    let mut mean = vec![0.0; max_k]; // sums of speeds, then their means
     let unit: Vec<[f64; 2]> = angle.iter().map(|a| [a.cos(), a.sin()]).collect();
-    for (i, &l) in labels.iter().enumerate() {
+    for (&[x, y], &l) in points.iter().zip(&labels) {
+        let norm = (x * x + y * y).sqrt();
         members[l] += 1;
         // cos(direction - mode direction) as a dot product: no angle per sample
-        let [x, y] = points[i];
-        cos_sum[l] += if norms[i] > 0.0 {
-            (x * unit[l][0] + y * unit[l][1]) / norms[i]
+        resultant[l] += if norm > 0.0 {
+            (x * unit[l][0] + y * unit[l][1]) / norm
         } else {
             unit[l][0] // atan2(0, 0) = 0
         };
-        speed_sum[l] += norms[i];
+        mean[l] += norm;
     }
-    let mean: Vec<f64> = (0..n)
-        .map(|m| speed_sum[m] / (members[m].max(1) as f64))
-        .collect();
-    let mut squares = vec![0.0; n];
-    for (i, &l) in labels.iter().enumerate() {
-        squares[l] += (norms[i] - mean[l]).powi(2);
+    for m in 0..n {
+        let size = members[m].max(1) as f64;
+        resultant[m] /= size;
+        mean[m] /= size;
+    }
+    let mut speed_std = vec![0.0; max_k]; // sums of squares, then the std
+    for (&[x, y], &l) in points.iter().zip(&labels) {
+        speed_std[l] += ((x * x + y * y).sqrt() - mean[l]).powi(2);
+    }
+    for m in 0..n {
+        let std = if members[m] > 1 {
+            (speed_std[m] / (members[m] - 1) as f64).sqrt()
+        } else {
+            options.default_speed_std
+        };
+        speed_std[m] = std.max(options.min_speed_std);
+    }
+    for m in n..max_k {
+        (resultant[m], speed_std[m]) = (f64::NAN, f64::NAN);
     }
     let pad = |mut v: Vec<f64>| {
         v.resize(max_k, f64::NAN);
         v
     };
-    let resultant = (0..n)
-        .map(|m| cos_sum[m] / (members[m].max(1) as f64))
-        .collect();
-    let speed_std = (0..n)
-        .map(|m| {
-            let std = if members[m] > 1 {
-                (squares[m] / (members[m] - 1) as f64).sqrt()
-            } else {
-                options.default_speed_std
-            };
-            std.max(options.min_speed_std)
-        })
-        .collect();
     count.resize(max_k, 0);
-    members.resize(max_k, 0);
     CellModes {
         n,
         angle: pad(angle),
@@ -227,8 +223,8 @@ pub fn cell_modes(
         weight: pad(weight),
         count,
         members,
-        resultant: pad(resultant),
-        speed_std: pad(speed_std),
+        resultant,
+        speed_std,
     }
 }
 

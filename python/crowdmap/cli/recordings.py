@@ -55,7 +55,8 @@ FormatOpt = Annotated[
     typer.Option(
         "--format",
         help="File format: obsmat (ETH/UCY, 8 columns), fidxy (frame id x y), atc "
-        "(ATC shopping-centre CSV, 6 or 8 columns) or rosbag (a ROS 2 bag's tracked people).",
+        "(ATC shopping-centre CSV, 6 or 8 columns), thor (THÖR / THÖR-MAGNI motion capture) or "
+        "rosbag (a ROS 2 bag's tracked people).",
     ),
 ]
 

@@ -8,13 +8,14 @@ from pathlib import Path
 from crowdmap.datasets.atc import read_atc
 from crowdmap.datasets.fidxy import read_fidxy
 from crowdmap.datasets.obsmat import read_obsmat
+from crowdmap.datasets.thor import read_thor
 from crowdmap.errors import InputError, file_error
 from crowdmap.tracks import Tracks
 
 #: Formats `read_tracks` understands.
-FORMATS = ("obsmat", "fidxy", "atc", "rosbag")
+FORMATS = ("obsmat", "fidxy", "atc", "thor", "rosbag")
 
-__all__ = ["FORMATS", "read_atc", "read_fidxy", "read_obsmat", "read_tracks"]
+__all__ = ["FORMATS", "read_atc", "read_fidxy", "read_obsmat", "read_thor", "read_tracks"]
 
 
 def read_tracks(
@@ -33,12 +34,13 @@ def read_tracks(
         The file (for ``obsmat``, also a folder holding ``obsmat.txt``).
     format
         ``"obsmat"`` (ETH/UCY 8 columns), ``"fidxy"`` (``frame id x y``), ``"atc"``
-        (the ATC shopping-centre CSV, `read_atc`) or ``"rosbag"`` (a ROS 2 bag's tracked
+        (the ATC shopping-centre CSV, `read_atc`), ``"thor"`` (THÖR / THÖR-MAGNI
+        motion capture, `read_thor`) or ``"rosbag"`` (a ROS 2 bag's tracked
         people in its odometry frame, `crowdmap.datasets.rosbag.read_rosbag`; needs the
         ``ros`` extra).
     frame_rate
         Frame numbers per second, Hz. Optional for ``obsmat`` (default 25), required for
-        ``fidxy``, refused for ``atc`` and ``rosbag`` (their time is in seconds).
+        ``fidxy``, refused for ``atc``, ``thor`` and ``rosbag`` (their time is in seconds).
     people_topic, odometry_topic, frame
         ``rosbag`` only: the topics to read and the frame to return the people in (see
         `crowdmap.datasets.rosbag.read_rosbag`).
@@ -69,6 +71,12 @@ def read_tracks(
         if p.is_dir():
             raise file_error(p, None, "is a folder; expected an ATC CSV file")
         return read_atc(p)
+    if format == "thor":
+        if frame_rate is not None:
+            raise InputError(f"{p}: the thor format's time is in seconds; drop the frame rate")
+        if p.is_dir():
+            raise file_error(p, None, "is a folder; expected a THÖR CSV file")
+        return read_thor(p)
     if frame_rate is None:
         raise InputError(
             f"{p}: the fidxy format has no fixed time step; give the frame rate (Hz) explicitly"
