@@ -60,12 +60,20 @@ fn nearest(p: [f64; 2], centers: &[[f64; 2]]) -> (usize, f64) {
 }
 
 /// k-means++ seeding: the first centre uniformly, each next one with probability
-/// proportional to the squared distance to the nearest centre chosen so far.
-fn kmeanspp(points: &[[f64; 2]], k: usize, rng: &mut Pcg64Mcg) -> Vec<[f64; 2]> {
+/// proportional to the squared distance to the nearest centre chosen so far. The centres
+/// go into `centers` (cleared first); `d2` is scratch space.
+fn kmeanspp(
+    points: &[[f64; 2]],
+    k: usize,
+    rng: &mut Pcg64Mcg,
+    centers: &mut Vec<[f64; 2]>,
+    d2: &mut Vec<f64>,
+) {
     let n = points.len();
-    let mut centers = Vec::with_capacity(k);
+    centers.clear();
     centers.push(points[rng.random_range(0..n)]);
-    let mut d2: Vec<f64> = points.iter().map(|&p| sq_dist(p, centers[0])).collect();
+    d2.clear();
+    d2.extend(points.iter().map(|&p| sq_dist(p, centers[0])));
     while centers.len() < k {
         let total: f64 = d2.iter().sum();
         let idx = if total > 0.0 {
@@ -89,23 +97,29 @@ fn kmeanspp(points: &[[f64; 2]], k: usize, rng: &mut Pcg64Mcg) -> Vec<[f64; 2]> 
             *d = d.min(sq_dist(p, c));
         }
     }
-    centers
 }
 
-/// One Lloyd run from `centers`; returns (wss, centers, labels).
+/// One Lloyd run from `centers` (updated in place); returns the WSS, with each point's
+/// cluster in `labels`. `sums` and `counts` are scratch space.
 ///
 /// Each pass assigns every point to its nearest centre and accumulates the new centres in
 /// the same sweep. When a pass changes no label, the centres it was measured against are
 /// already the means of their clusters, so that pass's WSS is final.
 fn lloyd(
     points: &[[f64; 2]],
-    mut centers: Vec<[f64; 2]>,
+    centers: &mut [[f64; 2]],
     max_iter: usize,
-) -> (f64, Vec<[f64; 2]>, Vec<usize>) {
+    labels: &mut Vec<usize>,
+    scratch: &mut (Vec<[f64; 2]>, Vec<usize>),
+) -> f64 {
     let k = centers.len();
-    let mut labels = vec![usize::MAX; points.len()];
-    let mut sums = vec![[0.0f64; 2]; k];
-    let mut counts = vec![0usize; k];
+    labels.clear();
+    labels.resize(points.len(), usize::MAX);
+    let (sums, counts) = scratch;
+    sums.clear();
+    sums.resize(k, [0.0; 2]);
+    counts.clear();
+    counts.resize(k, 0);
     let mut iter = 0;
     loop {
         let mut changed = false;
@@ -113,7 +127,7 @@ fn lloyd(
         sums.iter_mut().for_each(|s| *s = [0.0, 0.0]);
         counts.iter_mut().for_each(|c| *c = 0);
         for (label, &p) in labels.iter_mut().zip(points) {
-            let (j, d) = nearest(p, &centers);
+            let (j, d) = nearest(p, centers);
             wss += d;
             if *label != j {
                 *label = j;
@@ -125,7 +139,7 @@ fn lloyd(
         }
         iter += 1;
         if !changed || iter >= max_iter {
-            return (wss, centers, labels);
+            return wss;
         }
         for j in 0..k {
             if counts[j] > 0 {
@@ -150,30 +164,55 @@ fn lloyd(
     }
 }
 
-/// The best of `n_init` k-means++ + Lloyd runs with `k` clusters (exact for `k == 1`).
+/// Buffers one cell's clustering reuses from run to run (their contents are scratch).
+#[derive(Default)]
+struct Scratch {
+    centers: Vec<[f64; 2]>,
+    labels: Vec<usize>,
+    best_centers: Vec<[f64; 2]>,
+    best_labels: Vec<usize>,
+    d2: Vec<f64>,
+    lloyd: (Vec<[f64; 2]>, Vec<usize>),
+}
+
+/// The best of `n_init` k-means++ + Lloyd runs with `k` clusters (exact for `k == 1`):
+/// its WSS, with its centres and labels in `scratch.best_centers` and `.best_labels`.
 fn best_kmeans(
     points: &[[f64; 2]],
     k: usize,
     params: KMeansParams,
     rng: &mut Pcg64Mcg,
-) -> (f64, Vec<[f64; 2]>, Vec<usize>) {
+    scratch: &mut Scratch,
+) -> f64 {
     let n = points.len();
     if k == 1 {
         let sum = points
             .iter()
             .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
         let c = [sum[0] / n as f64, sum[1] / n as f64];
-        let wss = points.iter().map(|&p| sq_dist(p, c)).sum();
-        return (wss, vec![c], vec![0; n]);
+        scratch.best_centers.clear();
+        scratch.best_centers.push(c);
+        scratch.best_labels.clear();
+        scratch.best_labels.resize(n, 0);
+        return points.iter().map(|&p| sq_dist(p, c)).sum();
     }
-    let mut best: Option<(f64, Vec<[f64; 2]>, Vec<usize>)> = None;
-    for _ in 0..params.n_init.max(1) {
-        let run = lloyd(points, kmeanspp(points, k, rng), params.max_iter);
-        if best.as_ref().is_none_or(|b| run.0 < b.0) {
-            best = Some(run);
+    let mut best = f64::INFINITY;
+    for run in 0..params.n_init.max(1) {
+        kmeanspp(points, k, rng, &mut scratch.centers, &mut scratch.d2);
+        let wss = lloyd(
+            points,
+            &mut scratch.centers,
+            params.max_iter,
+            &mut scratch.labels,
+            &mut scratch.lloyd,
+        );
+        if run == 0 || wss < best {
+            best = wss;
+            std::mem::swap(&mut scratch.centers, &mut scratch.best_centers);
+            std::mem::swap(&mut scratch.labels, &mut scratch.best_labels);
         }
     }
-    best.expect("n_init >= 1")
+    best
 }
 
 /// Cluster one cell's points for K = 1, 2, ... until `elbow` settles on K.
@@ -197,16 +236,24 @@ pub fn cluster_cell(
         return out;
     }
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let mut scratch = Scratch::default();
+    // each point's speed, once for every K tried
+    let norm: Vec<f64> = points.iter().map(|p| p[0].hypot(p[1])).collect();
+    let mut counts = vec![0i64; mk];
+    let mut norms = vec![0.0f64; mk];
+    let mut order: Vec<usize> = Vec::with_capacity(mk);
     out.k = choose_k(points.len(), mk, elbow, |k| {
-        let (wss, centers, labels) = best_kmeans(points, k, params, &mut rng);
-        let mut counts = vec![0i64; k];
-        let mut norms = vec![0.0f64; k];
-        for (&j, &p) in labels.iter().zip(points) {
+        let wss = best_kmeans(points, k, params, &mut rng, &mut scratch);
+        let (centers, labels) = (&scratch.best_centers, &scratch.best_labels);
+        counts[..k].iter_mut().for_each(|c| *c = 0);
+        norms[..k].iter_mut().for_each(|s| *s = 0.0);
+        for (&j, &speed) in labels.iter().zip(&norm) {
             counts[j] += 1;
-            norms[j] += p[0].hypot(p[1]);
+            norms[j] += speed;
         }
         // Order clusters by size (largest first), ties by centre, for a canonical output.
-        let mut order: Vec<usize> = (0..k).collect();
+        order.clear();
+        order.extend(0..k);
         order.sort_by(|&a, &b| {
             counts[b]
                 .cmp(&counts[a])
