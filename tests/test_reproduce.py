@@ -133,6 +133,12 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
         assert heading in report
     assert "| fountain | ground-truth/astar-shortest | 3 |" in report
     assert "[3.470]" in report  # the paper's Table 1 value beside ours
+    rows = [r.split(" | ") for r in report.splitlines() if r.startswith("| fountain | ")]
+    table2 = [r for r in rows if "/" in r[1]]  # localizer/planner rows
+    assert table2 and "| by estimate |" in report
+    for r in table2:  # the arrivals by estimate add the off-goal stops to the successes
+        off_goal = int(r[13])
+        assert float(r[6]) == pytest.approx(float(r[3]) + off_goal / int(r[2]), abs=0.006)
     for line in report.splitlines():
         if line.startswith("!["):
             assert (tmp_path / line.split("(")[1].rstrip(")")).exists(), line

@@ -252,12 +252,14 @@ def _navigation(
         "when the robot stands where its estimate puts the goal but is more than the "
         "tolerance away from it); 'stopped' "
         "counts the runs in which the robot stopped to relocalize because its localizer was "
-        "unsure.",
+        "unsure. 'By estimate' is the share of runs that ended at the goal as the robot saw "
+        "it (success or off goal), without a collision: not the headline, but the robot's "
+        "own view of its arrival.",
         "",
-        "| scene | localizer/planner | runs | success | 95 % CI | paper | #CA mean (std) "
-        "| 95 % CI | paper #CA | collisions (people/geometry) | timeouts | stuck | off goal "
-        "| stopped | time to goal (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scene | localizer/planner | runs | success | 95 % CI | paper | by estimate "
+        "| #CA mean (std) | 95 % CI | paper #CA | collisions (people/geometry) | timeouts "
+        "| stuck | off goal | stopped | time to goal (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scene in scenes:
         records = [e.record for e in eps if e.scene == scene]
@@ -271,9 +273,11 @@ def _navigation(
             paper = PAPER_TABLE2.get(scene, {}).get(key)
             paper_success = f"{paper[0]:.2f}" if paper else "-"
             paper_ca = f"{paper[1]:.1f} ({paper[2]:.1f})" if paper else "-"
+            runs = cast(int, s["runs"])
+            arrived = cast(float, s["success_rate"]) * runs + cast(int, s["stopped_off_goal"])
             lines.append(
-                f"| {scene} | {key} | {s['runs']} | {s['success_rate']:.2f} | "
-                f"[{lo:.2f}, {hi:.2f}] | {paper_success} | "
+                f"| {scene} | {key} | {runs} | {s['success_rate']:.2f} | "
+                f"[{lo:.2f}, {hi:.2f}] | {paper_success} | {arrived / runs:.2f} | "
                 f"{s['ca_actions_mean']:.1f} ({s['ca_actions_std']:.1f})"
                 f" | {_interval(clo, chi)} | {paper_ca} | {s['collisions']} "
                 f"({s['collisions_people']}/{s['collisions_geometry']}) | {s['timeouts']} | "
