@@ -515,24 +515,22 @@ def _write_messages(
         c_truth = (
             None if true is None else writer.add_connection(truth_topic, ODOMETRY, typestore=store)
         )
-        for k in range(len(t)):
-            ns = round(t[k] * 1e9)
+
+        def odometry(when: float, frame: str, xyyaw: NDArray[np.float64]) -> bytes:
             msg = odometry_type(
-                header=header(stamp=stamp(t[k]), frame_id="odom"),
+                header=header(stamp=stamp(when), frame_id=frame),
                 child_frame_id="base_link",
-                pose=pose(*odo[k]),
+                pose=pose(*xyyaw),
                 twist=still,
             )
-            writer.write(c_odo, ns, store.serialize_cdr(msg, ODOMETRY))
+            return bytes(store.serialize_cdr(msg, ODOMETRY))
+
+        for k in range(len(t)):
+            ns = round(t[k] * 1e9)
+            writer.write(c_odo, ns, odometry(t[k], "odom", odo[k]))
             writer.write(c_tf, ns, store.serialize_cdr(transform(t[k], *odo[k]), TF))
             if c_truth is not None and true is not None:
-                msg = odometry_type(
-                    header=header(stamp=stamp(t[k]), frame_id="map"),
-                    child_frame_id="base_link",
-                    pose=pose(*true[k]),
-                    twist=still,
-                )
-                writer.write(c_truth, ns, store.serialize_cdr(msg, ODOMETRY))
+                writer.write(c_truth, ns, odometry(t[k], "map", true[k]))
         for when in np.unique(pt):
             rows = np.flatnonzero(pt == when)
             tracks = [
