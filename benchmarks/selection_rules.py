@@ -75,6 +75,7 @@ def main(root: Path) -> None:
             (selection, build(selection=selection)) for selection in SELECTIONS
         ]
         rows.append(("mean, 8 directions", build(directions="8")))
+        rows.append(("mean, median direction", build(mode_direction="median")))
         rows.append(("mean, smoothed", build(borrow_neighbours=True)))
         rows.append(("q, smoothed", build(selection="q", borrow_neighbours=True)))
         reference = rows[0][1]
