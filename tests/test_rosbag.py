@@ -469,3 +469,24 @@ def test_replay_localize_runs_on_a_bags_own_robot(tmp_path: Path):
     assert res.returncode == 0 and "no truth: final poses" in res.stdout
     res = crowdmap(*args, "--track", "3")
     assert res.returncode == 2 and "a bag replays its own robot" in res.stderr
+
+
+def test_a_replay_refuses_truth_that_does_not_cover_it(tmp_path: Path, episode):
+    from crowdmap.experiments.replay import replay_bag
+
+    e = episode
+    late = e["t"] >= e["t"][30]  # truth for the second half only
+    bag = write_rosbag(
+        tmp_path / "bag", e["t"], e["odometry"], e["pt"], e["pid"], e["pxy"], truth=e["odometry"]
+    )
+    rec = read_rosbag(bag, truth_topic="/ground_truth")
+    import dataclasses
+
+    half = dataclasses.replace(rec, truth=rec.truth[late])
+    flow_map = FlowMap.load(_corridor_map(tmp_path))
+    with pytest.raises(InputError, match=r"the truth covers 3 to 5.9 s, the replay 0 to 5.9 s"):
+        replay_bag(half, flow_map)
+    assert replay_bag(half, flow_map, start=3.0).truth is not None  # within it: fine
+    early = dataclasses.replace(rec, truth=rec.truth[~late])  # the first half only
+    with pytest.raises(InputError, match=r"the truth covers 0 to 2.9 s, the replay 0 to 5.9 s"):
+        replay_bag(early, flow_map)

@@ -8,6 +8,9 @@ observations from them with its own odometry (`LocalObservations`), and gets tha
 from its true motion with wheel-odometry noise. CrowdLocalizer (a `ParticleFilter` with the
 `FlowMatchingModel`) then localizes against a flow map built from the recording before
 `start`; pure odometry is the baseline.
+
+A bag's robot (`replay_bag`) needs none of that: its odometry and the people its tracker
+saw are in the bag, and its true pose if a simulator or motion capture recorded one.
 """
 
 from __future__ import annotations
@@ -198,7 +201,7 @@ def replay_bag(
     truth = None
     if len(recording.truth):
         table = recording.truth
-        if not table[0, 0] - 1e-6 <= times[0] and times[-1] <= table[-1, 0] + 1e-6:
+        if not (table[0, 0] - 1e-6 <= times[0] and times[-1] <= table[-1, 0] + 1e-6):
             raise InputError(
                 f"{tracks.source}: the truth covers {table[0, 0]:g} to {table[-1, 0]:g} s, "
                 f"the replay {times[0]:g} to {times[-1]:g} s"
