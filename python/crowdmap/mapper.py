@@ -822,8 +822,8 @@ class _Layers:
     """The map's arrays on a grid whose cell (0, 0) has the mapper's key (row0, col0).
 
     They hold what `FlowMap`'s constructor would make of them: every float layer is NaN
-    exactly where a mode is absent (count 0), and the modes come from `_modes`,
-    `_snap_to_eight` and `_spreads` (angles in (-pi, pi], finite spreads).
+    exactly where a mode is absent (count 0), and the modes come from `_core.cell_modes`
+    (angles in (-pi, pi], finite spreads).
     """
 
     NAMES: ClassVar[tuple[str, ...]] = (

@@ -30,7 +30,7 @@ class _Edge:
     time: list[float] = field(default_factory=list)
     translation: list[NDArray[np.float64]] = field(default_factory=list)
     rotation: list[NDArray[np.float64]] = field(default_factory=list)
-    _ready: tuple[NDArray[np.float64], NDArray[np.float64], Slerp | None] | None = None
+    _ready: tuple[NDArray[np.float64], NDArray[np.float64], Slerp | Rotation] | None = None
 
     def at(self, child: str, t: float) -> tuple[Rotation, NDArray[np.float64]]:
         """The child's rotation and translation in the parent frame at time `t`."""
@@ -43,7 +43,8 @@ class _Edge:
             times = times[keep]
             xyz = np.asarray(self.translation)[order][keep]
             quats = np.asarray(self.rotation)[order][keep]
-            slerp = Slerp(times, Rotation.from_quat(quats)) if len(times) > 1 else None
+            rotations = Rotation.from_quat(quats)
+            slerp = Slerp(times, rotations) if len(times) > 1 else rotations[0]
             self._ready = (times, xyz, slerp)
         times, xyz, slerp = self._ready
         if not times[0] - TIME_TOLERANCE <= t <= times[-1] + TIME_TOLERANCE:
@@ -52,8 +53,8 @@ class _Edge:
                 f"({times[0]:g} to {times[-1]:g} s)"
             )
         t = min(max(t, times[0]), times[-1])
-        if slerp is None:
-            return Rotation.from_quat(self.rotation[0]), xyz[0]
+        if isinstance(slerp, Rotation):  # one sample: it holds at its own time only
+            return slerp, xyz[0]
         moved = np.array([np.interp(t, times, xyz[:, k]) for k in range(3)])
         return slerp([t])[0], moved
 
