@@ -12,6 +12,9 @@ from crowdmap.datasets.thor import read_thor
 from crowdmap.errors import InputError, file_error
 from crowdmap.tracks import Tracks
 
+#: The one-file CSV formats: their reader and what the file is.
+CSV_READERS = {"atc": (read_atc, "an ATC CSV"), "thor": (read_thor, "a THÖR CSV")}
+
 #: Formats `read_tracks` understands.
 FORMATS = ("obsmat", "fidxy", "atc", "thor", "rosbag")
 
@@ -57,26 +60,19 @@ def read_tracks(
         raise file_error(p, None, "no such file or folder")
     if format != "rosbag" and (people_topic, odometry_topic, frame) != (None, None, None):
         raise InputError(f"{p}: topics and frames are for the rosbag format, not {format!r}")
+    if format in ("atc", "thor", "rosbag") and frame_rate is not None:
+        raise InputError(f"{p}: the {format} format's time is in seconds; drop the frame rate")
     if format == "obsmat":
         return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
     if format == "rosbag":
-        if frame_rate is not None:
-            raise InputError(f"{p}: a ROS bag's time is in seconds; drop the frame rate")
         from crowdmap.datasets.rosbag import read_rosbag
 
         return read_rosbag(p, people_topic, odometry_topic, frame=frame).tracks
-    if format == "atc":
-        if frame_rate is not None:
-            raise InputError(f"{p}: the atc format's time is in seconds; drop the frame rate")
+    if format in CSV_READERS:
+        reader, what = CSV_READERS[format]
         if p.is_dir():
-            raise file_error(p, None, "is a folder; expected an ATC CSV file")
-        return read_atc(p)
-    if format == "thor":
-        if frame_rate is not None:
-            raise InputError(f"{p}: the thor format's time is in seconds; drop the frame rate")
-        if p.is_dir():
-            raise file_error(p, None, "is a folder; expected a THÖR CSV file")
-        return read_thor(p)
+            raise file_error(p, None, f"is a folder; expected {what} file")
+        return reader(p)
     if frame_rate is None:
         raise InputError(
             f"{p}: the fidxy format has no fixed time step; give the frame rate (Hz) explicitly"

@@ -212,10 +212,16 @@ def replay_bag(
             f"{tracks.source}: no truth topic; the robot's start pose in the map's frame is needed"
         )
     first = truth[0] if start_pose is None and truth is not None else _start(start_pose)
-    seen = []
-    for k, t in enumerate(times):
-        now = np.abs(tracks.t - t) < 1e-6
-        seen.append((tracks.id[now], world_to_robot(tracks.xy[now], odometry[k])))
+    # each step's detections, found by binary search in the detections sorted by time (a
+    # stable sort keeps the ids in order within a time)
+    order = np.argsort(tracks.t, kind="stable")
+    t_sorted = tracks.t[order]
+    lo = np.searchsorted(t_sorted, times - 1e-6)
+    hi = np.searchsorted(t_sorted, times + 1e-6, side="right")
+    seen = [
+        (tracks.id[order[a:b]], world_to_robot(tracks.xy[order[a:b]], odometry[k]))
+        for k, (a, b) in enumerate(zip(lo, hi, strict=True))
+    ]
     localizers = {
         "odometry": make_localizer("odometry", first),
         "crowd": _crowd_localizer(first, flow_map, cfg, seed),
