@@ -340,3 +340,33 @@ def test_the_pedestrians_time_horizon_reaches_their_avoidance():
 
     assert sideways(0.5) < 0.01
     assert sideways(EngineConfig().horizon) > 0.1
+
+
+def test_contacts_between_pedestrians_are_reported_and_not_as_the_robots():
+    """The same two people head-on: with a 0.01 s horizon they swerve too late and touch,
+    which the engine reports as a contact between pedestrians 0 and 1, not as the
+    robot's; with the configured 5 s they pass without touching."""
+    from crowdmap.sim.navground_adapter import Engine, EngineConfig
+
+    scene = parse_scene(WALL_SCENE.replace("[[8, 0], [8, 6]]", "[[0, 0], [12, 0]]"), "open")
+
+    def contacts(horizon: float) -> tuple[set[tuple[int, int]], list[str]]:
+        engine = Engine(
+            scene,
+            np.array([[4.5, 3.0], [7.4, 3.02]]),
+            np.full(2, 0.25),
+            np.full(2, 1.3),
+            np.zeros(2, dtype=np.int64),
+            np.array([6.0, 0.6, 0.0]),
+            EngineConfig(horizon=horizon),
+            seed=0,
+        )
+        engine.set_targets(np.array([[11.0, 3.0], [-1.0, 3.02]]))
+        pairs, robot_hits = set(), []
+        for _ in range(40):
+            robot_hits += engine.step()
+            pairs |= {(int(i), int(j)) for i, j in engine.pedestrian_contacts}
+        return pairs, robot_hits
+
+    assert contacts(0.01) == ({(0, 1)}, [])
+    assert contacts(EngineConfig().horizon) == (set(), [])

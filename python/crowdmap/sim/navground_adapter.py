@@ -261,6 +261,9 @@ class Engine:
             agent.position = positions[i]
             world.add_agent(agent)
             self._peds.append(agent)
+        self._ped_index = {id(agent): i for i, agent in enumerate(self._peds)}
+        #: Pairs of pedestrians (K, 2), indices into the crowd, touching after the last step.
+        self.pedestrian_contacts = np.zeros((0, 2), dtype=np.int64)
         rb = config.robot.behavior_for(scene.robot.max_speed, config.robot_sensing_range)
         self.robot = ngsim.Agent(
             radius=scene.robot.radius,
@@ -357,7 +360,8 @@ class Engine:
 
     def step(self) -> list[str]:
         """Advance one step. Returns what the robot collided with (``"pedestrian"``,
-        ``"wall"``, ``"obstacle"``), one entry per contact during the step."""
+        ``"wall"``, ``"obstacle"``), one entry per contact during the step; the contacts
+        between pedestrians are left in `pedestrian_contacts`."""
         start = time.perf_counter()
         self.world.update(self.config.dt)
         self.physics_seconds += time.perf_counter() - start
@@ -367,8 +371,13 @@ class Engine:
             self._start_recording()
         else:
             self._record.update()
-        hits = []
+        hits, pairs = [], []
         for a, b in self.world.collisions:
+            if isinstance(a, ngsim.Agent) and isinstance(b, ngsim.Agent):
+                i, j = self._ped_index.get(id(a)), self._ped_index.get(id(b))
+                if i is not None and j is not None:
+                    pairs.append((min(i, j), max(i, j)))
+                    continue
             if a is self.robot or b is self.robot:
                 other = b if a is self.robot else a
                 hits.append(
@@ -378,6 +387,7 @@ class Engine:
                     if isinstance(other, ngsim.Wall)
                     else "obstacle"
                 )
+        self.pedestrian_contacts = np.array(pairs, dtype=np.int64).reshape(-1, 2)
         return hits
 
     def states(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
