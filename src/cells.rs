@@ -390,6 +390,11 @@ impl CellStore {
         out
     }
 
+    /// Keys (row, col) of the dirty cells, in no particular order.
+    pub fn dirty_keys(&self) -> impl Iterator<Item = (i64, i64)> + '_ {
+        self.dirty.iter().map(|&s| self.keys[s])
+    }
+
     /// Number of samples of the dirty cells.
     pub fn dirty_samples(&self) -> usize {
         self.dirty.iter().map(|&s| self.cells[s].sample.len()).sum()

@@ -1,12 +1,18 @@
 //! Python binding of the mapper's per-cell store (`CellStore`, see `src/cells.rs`).
 //! See `python/crowdmap/_core.pyi` for the contract.
 
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::ndarray::{s, Array2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadwriteArray3,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use rayon::prelude::*;
 
 use crate::cells::{self, Chunk, KeyKind};
+use crate::kmeans::{cluster_cell, KMeansParams};
+use crate::modes::{cell_modes, kappa_from_resultant, CellModes, Clustering, ModeOptions};
 
 type DirtyOut<'py> = (
     Bound<'py, PyArray2<i64>>,
@@ -34,6 +40,20 @@ fn slice_of<'a, T: numpy::Element + Copy>(
         Ok(s) => std::borrow::Cow::Borrowed(s),
         Err(_) => std::borrow::Cow::Owned(a.as_array().iter().copied().collect()),
     }
+}
+
+/// SplitMix64 finaliser (as `crowdmap.mapper._splitmix64`, wrapping arithmetic).
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A cell's generator seed from the mapper's seed and its key (as
+/// `crowdmap.mapper._cell_seeds`; keys are reinterpreted as u64, as numpy's astype does).
+fn cell_seed(seed: u64, (row, col): (i64, i64)) -> u64 {
+    splitmix64(splitmix64(row as u64 ^ splitmix64(seed)) ^ col as u64)
 }
 
 /// Per-cell bounded samples of a crowd-flow mapper (see `src/cells.rs`).
@@ -139,6 +159,141 @@ impl CellStore {
             priority.into_pyarray(py),
             time.into_pyarray(py),
         )
+    }
+
+    /// Re-cluster the dirty cells and write their modes into the map's layers, in one pass
+    /// (see `_core.pyi`): `take_dirty`, `kmeans_cells`, `cell_modes` and the von Mises
+    /// concentrations without handing the samples to Python.
+    #[pyo3(signature = (
+        angle, speed, weight, count, kappa, speed_std, row0, col0, seed, n_init, max_iter,
+        selection, wss_threshold, min_wss_drop, min_observations, median, eight,
+        default_speed_std, min_speed_std, default_kappa,
+    ))]
+    #[allow(clippy::too_many_arguments)] // the layers, then the mapper's settings
+    fn recluster(
+        &mut self,
+        py: Python<'_>,
+        mut angle: PyReadwriteArray3<'_, f64>,
+        mut speed: PyReadwriteArray3<'_, f64>,
+        mut weight: PyReadwriteArray3<'_, f64>,
+        mut count: PyReadwriteArray3<'_, i64>,
+        mut kappa: PyReadwriteArray3<'_, f64>,
+        mut speed_std: PyReadwriteArray3<'_, f64>,
+        row0: i64,
+        col0: i64,
+        seed: u64,
+        n_init: usize,
+        max_iter: usize,
+        selection: Option<&str>,
+        wss_threshold: f64,
+        min_wss_drop: f64,
+        min_observations: usize,
+        median: bool,
+        eight: bool,
+        default_speed_std: f64,
+        min_speed_std: f64,
+        default_kappa: f64,
+    ) -> PyResult<usize> {
+        let elbow = crate::elbow_params(selection, wss_threshold, min_wss_drop)?;
+        let shape = angle.dims();
+        let (rows, cols, max_k) = (shape[0], shape[1], shape[2]);
+        let same = [
+            speed.dims(),
+            weight.dims(),
+            count.dims(),
+            kappa.dims(),
+            speed_std.dims(),
+        ]
+        .iter()
+        .all(|d| *d == shape);
+        if !same || max_k == 0 || n_init == 0 || max_iter == 0 {
+            return Err(PyValueError::new_err(
+                "angle, speed, weight, count, kappa, speed_std: expected one shape \
+                 (rows, cols, K >= 1); n_init and max_iter at least 1",
+            ));
+        }
+        // every dirty cell must lie on the layers before anything is taken from the store
+        let outside = self.inner.dirty_keys().find(|&(r, c)| {
+            let (i, j) = (r - row0, c - col0);
+            i < 0 || j < 0 || i >= rows as i64 || j >= cols as i64
+        });
+        if let Some((r, c)) = outside {
+            return Err(PyValueError::new_err(format!(
+                "cell ({r}, {c}) lies outside the layers' {rows} x {cols} cells from \
+                 ({row0}, {col0})"
+            )));
+        }
+        let mut points: Vec<[f64; 2]> = Vec::with_capacity(self.inner.dirty_samples());
+        let dirty = self.inner.take_dirty(|s| points.push(s.velocity));
+        let params = KMeansParams {
+            max_k,
+            n_init,
+            max_iter,
+        };
+        let options = ModeOptions {
+            median,
+            eight,
+            default_speed_std,
+            min_speed_std,
+        };
+        let offsets = &dirty.offsets;
+        // Rust-owned data only: the GIL can be released while the cells are clustered
+        let modes: Vec<Option<CellModes>> = py.detach(|| {
+            (0..dirty.cells.len())
+                .into_par_iter()
+                .map(|c| {
+                    let own = &points[offsets[c]..offsets[c + 1]];
+                    if own.len() < min_observations.max(1) {
+                        return None;
+                    }
+                    let cl = cluster_cell(own, params, elbow, cell_seed(seed, dirty.cells[c]));
+                    let at = (cl.k - 1) * max_k..cl.k * max_k;
+                    let chosen = Clustering {
+                        centers: &cl.centers[at.clone()],
+                        counts: &cl.counts[at.clone()],
+                        mean_speed: &cl.mean_norm[at],
+                    };
+                    Some(cell_modes(own, &chosen, max_k, options))
+                })
+                .collect()
+        });
+        let (mut angle, mut speed, mut weight) = (
+            angle.as_array_mut(),
+            speed.as_array_mut(),
+            weight.as_array_mut(),
+        );
+        let (mut count, mut kappa, mut speed_std) = (
+            count.as_array_mut(),
+            kappa.as_array_mut(),
+            speed_std.as_array_mut(),
+        );
+        for (&(r, c), m) in dirty.cells.iter().zip(&modes) {
+            let (i, j) = ((r - row0) as usize, (c - col0) as usize);
+            let Some(m) = m else {
+                angle.slice_mut(s![i, j, ..]).fill(f64::NAN);
+                speed.slice_mut(s![i, j, ..]).fill(f64::NAN);
+                weight.slice_mut(s![i, j, ..]).fill(f64::NAN);
+                count.slice_mut(s![i, j, ..]).fill(0);
+                kappa.slice_mut(s![i, j, ..]).fill(f64::NAN);
+                speed_std.slice_mut(s![i, j, ..]).fill(f64::NAN);
+                continue;
+            };
+            for k in 0..max_k {
+                angle[[i, j, k]] = m.angle[k];
+                speed[[i, j, k]] = m.speed[k];
+                weight[[i, j, k]] = m.weight[k];
+                count[[i, j, k]] = m.count[k];
+                speed_std[[i, j, k]] = m.speed_std[k];
+                kappa[[i, j, k]] = if k >= m.n {
+                    f64::NAN
+                } else if m.members[k] > 0 {
+                    kappa_from_resultant(m.resultant[k], m.members[k] as f64)
+                } else {
+                    default_kappa
+                };
+            }
+        }
+        Ok(modes.iter().filter(|m| m.is_some()).count())
     }
 
     /// (row, col) and count of the cells whose count changed since the last call.

@@ -33,7 +33,7 @@ type ClusterOutput<'py> = (
     Bound<'py, PyArray1<i64>>,
 );
 
-fn elbow_params(
+pub(crate) fn elbow_params(
     selection: Option<&str>,
     wss_threshold: f64,
     min_wss_drop: f64,

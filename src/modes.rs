@@ -228,6 +228,41 @@ pub fn cell_modes(
     }
 }
 
+/// Largest von Mises concentration a mode gets (`crowdmap.flowmap.KAPPA_MAX`).
+pub const KAPPA_MAX: f64 = 100.0;
+
+/// Von Mises concentration from a mean resultant length `r` of `n` members, as
+/// `crowdmap.flowmap.kappa_from_resultant` computes it: Best and Fisher's piecewise
+/// inverse of A1, their small-sample correction below 15 members, NaN and infinity
+/// replaced by `KAPPA_MAX`, then clipped to [0, `KAPPA_MAX`]. (Its powers go through
+/// libm's `pow`, numpy's through its own; they may differ in the last bit.)
+pub fn kappa_from_resultant(r: f64, n: f64) -> f64 {
+    let r = r.clamp(0.0, 1.0);
+    let mut kappa = if r < 0.53 {
+        2.0 * r + r.powf(3.0) + 5.0 * r.powf(5.0) / 6.0
+    } else if r < 0.85 {
+        -0.4 + 1.39 * r + 0.43 / (1.0 - r)
+    } else {
+        1.0 / (r.powf(3.0) - 4.0 * (r * r) + 3.0 * r) // numpy squares by multiplying
+    };
+    if n < 15.0 {
+        kappa = if kappa < 2.0 {
+            let corrected = kappa - 2.0 / (n * kappa);
+            if corrected.is_nan() {
+                corrected // numpy's maximum keeps NaN, Rust's max would not
+            } else {
+                corrected.max(0.0)
+            }
+        } else {
+            (n - 1.0).powf(3.0) * kappa / (n.powf(3.0) + n)
+        };
+    }
+    if kappa.is_nan() || kappa == f64::INFINITY {
+        kappa = KAPPA_MAX;
+    }
+    kappa.clamp(0.0, KAPPA_MAX)
+}
+
 /// `cell_modes` of every cell, in parallel: cell `c` owns
 /// `points[offsets[c]..offsets[c + 1]]` and `clusterings[c]`.
 pub fn cells_modes(
@@ -291,6 +326,21 @@ mod tests {
         assert_eq!(m.angle[0], 0.0);
         assert!((m.speed[0] - 1.5).abs() < 1e-12);
         assert_eq!(m.members[..2], [2, 1]);
+    }
+
+    #[test]
+    fn kappa_covers_both_ends_and_the_small_sample_correction() {
+        assert_eq!(kappa_from_resultant(0.0, 20.0), 0.0);
+        assert_eq!(kappa_from_resultant(0.0, 3.0), 0.0); // 0 - 2 / 0 = -inf, clipped
+        assert_eq!(kappa_from_resultant(1.0, 20.0), KAPPA_MAX); // 1 / 0
+        assert_eq!(kappa_from_resultant(1.0, 1.0), KAPPA_MAX); // 0 x inf = NaN
+        let r = 0.7;
+        let large = -0.4 + 1.39 * r + 0.43 / (1.0 - r);
+        assert_eq!(kappa_from_resultant(r, 15.0), large);
+        assert_eq!(
+            kappa_from_resultant(r, 5.0),
+            4.0f64.powf(3.0) * large / (5.0f64.powf(3.0) + 5.0)
+        );
     }
 
     #[test]

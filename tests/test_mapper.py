@@ -390,9 +390,32 @@ def test_max_samples_per_cell_bounds_the_sample():
 # ---------------------------------------------------------------- online updates
 
 
-def spy_on_core(monkeypatch) -> list[int]:
-    """Record how many cells each kmeans_cells call clusters."""
+class _StoreSpy:
+    """A mapper's cell store that records how many cells each `recluster` clustered."""
+
+    def __init__(self, store, calls: list[int]) -> None:
+        self._store, self._calls = store, calls
+
+    def recluster(self, *args):
+        clustered = self._store.recluster(*args)
+        if clustered:  # a call with nothing to cluster is kmeans_cells not called
+            self._calls.append(clustered)
+        return clustered
+
+    def __len__(self) -> int:
+        return len(self._store)
+
+    def __getattr__(self, name):
+        return getattr(self._store, name)
+
+
+def spy_on_clustering(monkeypatch, mapper: CrowdMapper, fused: bool) -> list[int]:
+    """Record how many cells each clustering call of `mapper` clusters: the Rust core's
+    one-pass `recluster` (`fused`) or `kmeans_cells` after the samples are taken out."""
     calls: list[int] = []
+    if fused:
+        mapper._store = _StoreSpy(mapper._store, calls)
+        return calls
     real = mapper_module._core.kmeans_cells
 
     def spy(points, offsets, *args, **kwargs):
@@ -402,11 +425,12 @@ def spy_on_core(monkeypatch) -> list[int]:
     public = {name: getattr(mapper_module._core, name) for name in mapper_module._core.__all__}
     core = SimpleNamespace(**{**public, "kmeans_cells": spy})
     monkeypatch.setattr(mapper_module, "_core", core)
+    mapper._cluster_dirty = mapper._cluster_taken  # type: ignore[method-assign]
     return calls
 
 
-def test_flow_map_reclusters_only_dirty_cells(monkeypatch):
-    calls = spy_on_core(monkeypatch)
+@pytest.mark.parametrize("fused", [True, False], ids=["recluster", "samples taken out"])
+def test_flow_map_reclusters_only_dirty_cells(monkeypatch, fused):
     chunk_a = np.concatenate(
         (
             cell_obs(20, 0.0, cell=(0, 0)),
@@ -417,6 +441,7 @@ def test_flow_map_reclusters_only_dirty_cells(monkeypatch):
     )
     chunk_b = cell_obs(20, -np.pi / 2, cell=(1, 0), seed=4)  # only cell (row 0, col 1)
     m = CrowdMapper(extent=(0, 0, 2, 2))
+    calls = spy_on_clustering(monkeypatch, m, fused)
     first = m.partial_fit(chunk_a).flow_map()
     assert calls == [3]
     assert first.n_modes[0, 1] == 1 and first.n_modes[0, 0] == 1
@@ -873,3 +898,54 @@ def test_cell_samples_are_the_bottom_k_of_a_slow_reference(half_life):
     count_keys, count = mapper._store.take_counts()
     assert dict(zip(map(tuple, count_keys.tolist()), count.tolist(), strict=True)) == counts
     assert mapper._store.take_dirty()[0].shape == (0, 2)  # flags cleared
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},
+        {"selection": "paper"},
+        {"selection": "bic"},
+        {"mode_direction": "median"},
+        {"directions": "8"},
+        {"min_observations": 10, "max_clusters": 3},
+    ],
+    ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "defaults",
+)
+def test_the_one_pass_recluster_is_the_samples_taken_out(settings):
+    """The Rust core's `recluster` and the path that takes the samples out to numpy give
+    the same map, bit for bit, but for the concentrations (their powers are libm's in
+    one and numpy's in the other), over a first map and an update of it."""
+    rng = np.random.default_rng(1)
+    n = 20_000
+    obs = np.column_stack(
+        (
+            rng.uniform(0, 20, n),
+            rng.uniform(0, 10, n),
+            rng.uniform(0, 2, n),
+            rng.uniform(-np.pi, np.pi, n),
+        )
+    )
+    maps = []
+    for fused in (True, False):
+        m = CrowdMapper(resolution=0.5, **settings)
+        if not fused:
+            m._cluster_dirty = m._cluster_taken  # type: ignore[method-assign]
+        m.fit(obs[:12_000]).flow_map(copy=False)
+        maps.append(m.partial_fit(obs[12_000:]).flow_map())
+    one_pass, taken = maps
+    for name in ("mode_angle", "mode_speed", "mode_weight", "mode_count", "mode_speed_std"):
+        assert np.array_equal(getattr(one_pass, name), getattr(taken, name), equal_nan=True), name
+    assert np.array_equal(np.isnan(one_pass.mode_kappa), np.isnan(taken.mode_kappa))
+    np.testing.assert_allclose(one_pass.mode_kappa, taken.mode_kappa, rtol=1e-12)
+    assert one_pass.n_modes.max() >= 2
+
+
+def test_recluster_refuses_a_dirty_cell_off_the_layers_and_keeps_it():
+    m = CrowdMapper(resolution=1.0).partial_fit(np.array([[5.5, 2.5, 1.0, 0.0]] * 5))
+    small = mapper_module._Layers.empty((2, 2), m.max_clusters, 0, 0)
+    args = (small.angle, small.speed, small.weight, small.count, small.kappa, small.speed_std)
+    settings = (0, 0, 0, 3, 100, "mean", 0.5, 0.3, 3, False, False, 0.3, 0.05, 1.0)
+    with pytest.raises(ValueError, match=r"cell \(2, 5\) lies outside the layers' 2 x 2"):
+        m._store.recluster(*args, *settings)  # row0, col0, seed, n_init, ...
+    assert m.flow_map().n_modes[0, 0] == 1  # the cell was not taken: it is still mapped

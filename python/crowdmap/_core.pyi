@@ -360,6 +360,47 @@ class CellStore:
         priority : shape (S,), uint64
         time : shape (S,), s
         """
+    def recluster(
+        self,
+        angle: NDArray[np.float64],
+        speed: NDArray[np.float64],
+        weight: NDArray[np.float64],
+        count: NDArray[np.int64],
+        kappa: NDArray[np.float64],
+        speed_std: NDArray[np.float64],
+        row0: int,
+        col0: int,
+        seed: int,
+        n_init: int,
+        max_iter: int,
+        selection: str | None,
+        wss_threshold: float,
+        min_wss_drop: float,
+        min_observations: int,
+        median: bool,
+        eight: bool,
+        default_speed_std: float,
+        min_speed_std: float,
+        default_kappa: float,
+    ) -> int:
+        """Re-cluster the dirty cells and write their modes into the layers, in place;
+        clears their dirty flags and returns how many cells were clustered.
+
+        The same as `take_dirty`, then `kmeans_cells` (max_k = the layers' K, each cell
+        seeded from `seed` and its key as `crowdmap.mapper._cell_seeds` does) and
+        `cell_modes` on the cells with at least `min_observations` samples, the von Mises
+        concentrations of `crowdmap.flowmap.kappa_from_resultant` (`default_kappa` for a
+        mode without members; they may differ from numpy's in the last bit), and the
+        other cells' modes removed (NaN, count 0), without handing the samples to Python.
+
+        Parameters
+        ----------
+        angle, speed, weight, kappa, speed_std : shape (rows, cols, K), float64, writable
+        count : shape (rows, cols, K), int64, writable
+            The map's layers (`crowdmap.mapper._Layers`); layer cell (i, j) is store cell
+            (row0 + i, col0 + j). ValueError if a dirty cell lies outside them (nothing
+            is taken then) or on inconsistent shapes.
+        """
     def take_counts(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """(row, col) (C, 2) and count of movements fed (C,) of the cells whose count
         changed since the last call, in the order they were first fed."""

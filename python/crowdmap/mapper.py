@@ -624,7 +624,39 @@ class CrowdMapper:
 
     def _cluster_dirty(self, layers: _Layers) -> None:
         """Cluster the cells fed (or aged) since the last call and write their modes into
-        `layers` (cells left with fewer than `min_observations` samples get none)."""
+        `layers` (cells left with fewer than `min_observations` samples get none).
+
+        Without forgetting and with a rule-based K, the Rust core does it all in one call
+        (`CellStore.recluster`); forgetting thins the samples and ``selection="q"``
+        cross-validates K here first, so those take the samples out."""
+        if self.half_life is None and self.selection != "q":
+            self._store.recluster(
+                layers.angle,
+                layers.speed,
+                layers.weight,
+                layers.count,
+                layers.kappa,
+                layers.speed_std,
+                layers.row0,
+                layers.col0,
+                self.seed,
+                self.n_init,
+                self.max_iter,
+                self.selection,
+                self.wss_threshold,
+                self.min_wss_drop,
+                self.min_observations,
+                self.mode_direction == "median",
+                self.directions == "8",
+                DEFAULT_SPEED_STD,
+                SPEED_STD_MIN,
+                DEFAULT_KAPPA,
+            )
+        else:
+            self._cluster_taken(layers)
+
+    def _cluster_taken(self, layers: _Layers) -> None:
+        """`_cluster_dirty` with the samples taken out of the store: every setting."""
         keys, offsets, velocity, priority, time = self._store.take_dirty()
         if keys.shape[0] == 0:
             return
