@@ -855,7 +855,8 @@ class _Layers:
 
     They hold what `FlowMap`'s constructor would make of them: every float layer is NaN
     exactly where a mode is absent (count 0), and the modes come from `_core.cell_modes`
-    (angles in (-pi, pi], finite spreads).
+    or its one-pass twin `_core.CellStore.recluster` (angles in (-pi, pi], finite
+    spreads).
     """
 
     NAMES: ClassVar[tuple[str, ...]] = (
