@@ -10,12 +10,14 @@ how many people stood still (speed < 0.1 m/s) for 5 s or more in a row, and how 
 were replaced by a newcomer after standing still for `STUCK_AFTER` (10 s): the crowd's
 jam recovery (see `crowdmap.sim.crowd`); replacements per minute should stay rare.
 
-Contacts between pedestrians (discs touching, as a robot's collision is counted): how
-often a person starts touching another, per person and minute, and the share of
-person-windows without any contact, a window lasting as long as the robot needs for the
-scene's average task (its straight-line length at the robot's top speed). That share is
-what the crowd's own members achieve in the test the navigation experiment sets the
-robot (no contact for the length of a run).
+Contacts between pedestrians (discs touching, as a robot's collision with a person is
+counted; contacts with geometry are left out): how often a person starts touching
+another, per person and minute, and the share of person-windows without any contact. A
+"person" is a slot of the crowd (a newcomer takes the slot of the walker it replaces); a
+window lasts as long as the robot needs for the scene's average task at its top speed
+(its straight-line length over the speed: a lower bound on a run's duration), or
+``--window`` seconds. That share is what the crowd's own members achieve in the test the
+navigation experiment sets the robot (no contact for the length of a run).
 """
 
 from __future__ import annotations

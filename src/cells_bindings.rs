@@ -172,7 +172,6 @@ impl CellStore {
     #[allow(clippy::too_many_arguments)] // the layers, then the mapper's settings
     fn recluster(
         &mut self,
-        py: Python<'_>,
         mut angle: PyReadwriteArray3<'_, f64>,
         mut speed: PyReadwriteArray3<'_, f64>,
         mut weight: PyReadwriteArray3<'_, f64>,
@@ -237,26 +236,25 @@ impl CellStore {
             min_speed_std,
         };
         let offsets = &dirty.offsets;
-        // Rust-owned data only: the GIL can be released while the cells are clustered
-        let modes: Vec<Option<CellModes>> = py.detach(|| {
-            (0..dirty.cells.len())
-                .into_par_iter()
-                .map(|c| {
-                    let own = &points[offsets[c]..offsets[c + 1]];
-                    if own.len() < min_observations.max(1) {
-                        return None;
-                    }
-                    let cl = cluster_cell(own, params, elbow, cell_seed(seed, dirty.cells[c]));
-                    let at = (cl.k - 1) * max_k..cl.k * max_k;
-                    let chosen = Clustering {
-                        centers: &cl.centers[at.clone()],
-                        counts: &cl.counts[at.clone()],
-                        mean_speed: &cl.mean_norm[at],
-                    };
-                    Some(cell_modes(own, &chosen, max_k, options))
-                })
-                .collect()
-        });
+        // The GIL stays held: the store is borrowed mutably for the whole call, and
+        // another Python thread touching the mapper meanwhile should wait, not fail
+        let modes: Vec<Option<CellModes>> = (0..dirty.cells.len())
+            .into_par_iter()
+            .map(|c| {
+                let own = &points[offsets[c]..offsets[c + 1]];
+                if own.len() < min_observations.max(1) {
+                    return None;
+                }
+                let cl = cluster_cell(own, params, elbow, cell_seed(seed, dirty.cells[c]));
+                let at = (cl.k - 1) * max_k..cl.k * max_k;
+                let chosen = Clustering {
+                    centers: &cl.centers[at.clone()],
+                    counts: &cl.counts[at.clone()],
+                    mean_speed: &cl.mean_norm[at],
+                };
+                Some(cell_modes(own, &chosen, max_k, options))
+            })
+            .collect();
         let (mut angle, mut speed, mut weight) = (
             angle.as_array_mut(),
             speed.as_array_mut(),

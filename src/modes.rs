@@ -235,7 +235,8 @@ pub const KAPPA_MAX: f64 = 100.0;
 /// `crowdmap.flowmap.kappa_from_resultant` computes it: Best and Fisher's piecewise
 /// inverse of A1, their small-sample correction below 15 members, NaN and infinity
 /// replaced by `KAPPA_MAX`, then clipped to [0, `KAPPA_MAX`]. (Its powers go through
-/// libm's `pow`, numpy's through its own; they may differ in the last bit.)
+/// libm's `pow`, numpy's through its own: they may round differently, which the formula
+/// for r near 1 amplifies to relative differences of about 1e-13.)
 pub fn kappa_from_resultant(r: f64, n: f64) -> f64 {
     let r = r.clamp(0.0, 1.0);
     let mut kappa = if r < 0.53 {

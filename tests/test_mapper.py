@@ -909,13 +909,16 @@ def test_cell_samples_are_the_bottom_k_of_a_slow_reference(half_life):
         {"mode_direction": "median"},
         {"directions": "8"},
         {"min_observations": 10, "max_clusters": 3},
+        {"borrow_neighbours": True},
+        {"extent": (-5.0, -5.0, 40.0, 15.0)},
     ],
     ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "defaults",
 )
 def test_the_one_pass_recluster_is_the_samples_taken_out(settings):
     """The Rust core's `recluster` and the path that takes the samples out to numpy give
     the same map, bit for bit, but for the concentrations (their powers are libm's in
-    one and numpy's in the other), over a first map and an update of it."""
+    one and numpy's in the other), over a first map and an update of it that moves into
+    new cells (a grid that grows, without an extent)."""
     rng = np.random.default_rng(1)
     n = 20_000
     obs = np.column_stack(
@@ -926,6 +929,7 @@ def test_the_one_pass_recluster_is_the_samples_taken_out(settings):
             rng.uniform(-np.pi, np.pi, n),
         )
     )
+    obs[16_000:, 0] += 15.0  # the update also reaches cells east of the first map
     maps = []
     for fused in (True, False):
         m = CrowdMapper(resolution=0.5, **settings)
