@@ -44,8 +44,9 @@ Directions = Enum("Directions", {"d" + d: d for d in DIRECTIONS}, type=str)  # t
 DataArg = Annotated[
     list[Path] | None,
     typer.Argument(
-        help="Recordings: obsmat.txt / frame-id-x-y files, or dataset folders holding "
-        "obsmat.txt (e.g. an ETH/UCY scene folder).",
+        help="Recordings: obsmat.txt / frame-id-x-y files or dataset folders holding "
+        "obsmat.txt (e.g. an ETH/UCY scene folder); ATC or THÖR CSV files or ROS 2 bags "
+        "with --format.",
         show_default=False,
     ),
 ]
@@ -307,7 +308,7 @@ def evaluate_map_command(
     ] = 0.5,
     as_json: JsonOpt = False,
 ) -> None:
-    """Score held-out observations against a map: mean q_hat, q, coverage, directions."""
+    """Score held-out observations against a map: mean q_hat, q, NLL, coverage, directions."""
     if not data:
         raise InputError("evaluate-map: give at least one recording (DATA) to score")
     flow_map = FlowMap.load(map_path)

@@ -75,6 +75,7 @@ def read_tracks(
         return reader(p)
     if frame_rate is None:
         raise InputError(
-            f"{p}: the fidxy format has no fixed time step; give the frame rate (Hz) explicitly"
+            f"{p}: the fidxy format has no fixed time step; give the frame rate (Hz) "
+            "explicitly (frame_rate, or --frame-rate on the command line)"
         )
     return read_fidxy(p, frame_rate)

@@ -92,7 +92,8 @@ def _setup(config: ReproduceConfig) -> list[str]:
         "| simulator | Gazebo with Menge crowds, real time | navground 0.7 (C++ core), "
         f"{eng.dt:g} s steps, as fast as it computes |",
         f"| crowd model | Menge | ORCA pedestrians on routes (sensing "
-        f"{eng.pedestrian_sensing_range:g} m, time horizon {eng.horizon:g} s), "
+        f"{eng.pedestrian_sensing_range:g} m, time horizon {eng.horizon:g} s, "
+        f"safety margin {eng.safety_margin:g} m), "
         "stuck walkers replaced |",
         "| robot | differential drive | differential drive, "
         f"wheel axis {eng.wheel_axis:g} m, at most {eng.robot.max_angular_speed:g} rad/s, "

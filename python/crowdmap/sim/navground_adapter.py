@@ -173,7 +173,13 @@ class EngineConfig:
         The pedestrians' avoidance time horizon, s: ORCA ignores a collision predicted
         further ahead (navground's own default is 10 s).
     safety_margin
-        Extra clearance kept by the pedestrians' avoidance, m.
+        Extra clearance kept by the pedestrians' avoidance, m (from each other, the walls
+        and the robot). At the scenes' densities (0.05 to 0.13 people/m², Fruin's level
+        of service A: free flow, no conflicts) real pedestrians do not touch; with
+        0.05 m the simulated ones did, 0.11 to 0.20 times a minute each, and with 0.15 m
+        0.006 to 0.05, walking 1 to 2 % slower, with as many jams (``python
+        benchmarks/crowd_health.py``; margins 0.05 to 0.2 m were compared with the robot
+        out of the scene, before any navigation run; the README gives the numbers).
     robot
         The robot's reactive layer.
     wheel_axis
@@ -186,7 +192,7 @@ class EngineConfig:
     pedestrian_sensing_range: Positive = 3.0
     robot_sensing_range: Positive = 5.0
     horizon: Positive = 5.0
-    safety_margin: NonNegative = 0.05
+    safety_margin: NonNegative = 0.15
     robot: RobotControl = field(default_factory=RobotControl)
     wheel_axis: Positive = 0.23
     lidar_beams: Count = 360
