@@ -158,3 +158,17 @@ def test_a_localizer_reporting_nan_ends_the_episode_and_the_observation_stays_va
     obs, _, terminated, truncated, info = env.step(np.zeros(2, np.float32))
     assert terminated and not truncated and info["outcome"] == "localizer failed"
     assert env.observation_space.contains(obs)
+
+
+def test_a_robot_behaviour_returning_nan_ends_the_episode():
+    import navground.core as core
+
+    env = CrowdNavEnv("canteen")
+    env.reset(seed=0)
+    before, *_ = env.step(np.zeros(2, np.float32))
+    env._episode.engine.robot.twist = core.Twist2((np.nan, 0.0), 0.0)  # as a NaN behaviour
+    obs, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+    assert terminated and not truncated and info["outcome"] == "controller failed"
+    assert reward == 0.0 and all(np.all(np.isfinite(v)) for v in obs.values())
+    for key in before:
+        np.testing.assert_array_equal(obs[key], before[key])  # the last observation

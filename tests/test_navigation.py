@@ -338,3 +338,27 @@ def test_ca_intervals_of_few_runs_are_clipped_at_zero() -> None:
     runs = [{**record, "ca_actions": 0.0}, {**record, "ca_actions": 40.0}]
     low, high = summarize(runs)["ground-truth/astar-shortest"]["ca_actions_ci"]
     assert low == 0.0 and high > 200.0  # t(0.975, 1) = 12.7: the raw interval starts below 0
+
+
+def test_a_robot_behaviour_returning_nan_ends_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """navground's social force can return a NaN velocity; the robot's pose is then not
+    finite, and the run ends as "controller failed" instead of raising into the sweep."""
+    import navground.core as core
+    from crowdmap.sim import navground_adapter as adapter
+
+    real = adapter.Engine.command_robot
+
+    def failing(self: adapter.Engine, velocity_world: np.ndarray) -> None:
+        real(self, velocity_world)
+        if self.time >= 1.0:
+            self.robot.behavior.target = core.Target.Velocity((math.nan, math.nan))
+            self.robot.twist = core.Twist2((math.nan, 0.0), 0.0)
+
+    monkeypatch.setattr(adapter.Engine, "command_robot", failing)
+    scene = parse_scene(EMPTY, "empty.yaml")
+    run = run_navigation(scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, FAST)
+    assert run.reason == "controller failed" and not run.success
+    assert math.isclose(run.time, 1.1)
+    assert np.all(np.isfinite(run.truth))
+    s = summarize([run.record()])["ground-truth/astar-shortest"]
+    assert s["controller_failed"] == 1

@@ -7,7 +7,7 @@ The pipeline: pedestrian `Tracks` -> observations ``(N, 4)`` [x, y, l, theta]
 
 from importlib.metadata import version as _version
 
-from crowdmap.errors import InputError
+from crowdmap.errors import InputError, SimulationError
 from crowdmap.flowmap import FlowMap
 from crowdmap.grid import Grid
 from crowdmap.mapper import CrowdMapper
@@ -21,6 +21,7 @@ __all__ = [
     "FlowMap",
     "Grid",
     "InputError",
+    "SimulationError",
     "Tracks",
     "__version__",
     "local_view",

@@ -32,7 +32,8 @@ loop (`crowdmap.experiments.drive.Drive`), with the navigation experiment's rule
 - **Termination**: the true position within ``config.goal_tolerance`` of the goal
   (``info["outcome"] == "goal"``), a collision (``"collision-pedestrian"``, ...) or a
   localizer that reports a non-finite pose or uncertainty (``"localizer failed"``; the
-  observation keeps its last finite estimate);
+  observation keeps its last finite estimate) or a robot behaviour that drives the robot
+  to a non-finite pose (``"controller failed"``; the observation is the last one);
   **truncation**: the navigation experiment's timeout, ``max(config.min_timeout,
   config.timeout_per_metre x the start-goal distance)`` (``"timeout"``).
 - **Reward**: the sum of the terms in ``info["reward_terms"]`` (weights `RewardWeights`):
@@ -63,7 +64,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from crowdmap._config import Finite, settings
-from crowdmap.errors import InputError
+from crowdmap.errors import InputError, SimulationError
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
 from crowdmap.experiments.navigation import (
     NAV_LOCALIZERS,
@@ -290,7 +291,19 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         norm = float(np.hypot(*a))
         if norm > speed:
             a = a * (speed / norm)
-        obs, truth = self._episode.step(a)
+        try:
+            obs, truth = self._episode.step(a)
+        except SimulationError:  # as in the navigation experiment: the run ends, recorded
+            terms = dict.fromkeys(("progress", "goal", "collision", "step"), 0.0)
+            reward = 0.0 if self.reward_fn is None else self.reward_fn(terms)
+            info = {"reward_terms": terms, "time": self._truth.time}
+            return (
+                self._observe(),
+                float(reward),
+                True,
+                False,
+                {**info, "outcome": "controller failed"},
+            )
         dt = self._episode.dt
         estimate = self._drive.step(obs, true_pose=truth.robot_pose).estimates[self.localizer_name]
         std = 0.0 if self._loc is None else position_std(self._loc.estimate.covariance)

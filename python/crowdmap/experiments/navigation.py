@@ -20,11 +20,12 @@ A run succeeds when the true position is within ``goal_tolerance`` of the goal b
 timeout without a collision; it ends at the first collision (failure), at the timeout,
 when the robot has not moved ``stuck_distance`` in ``stuck_time`` seconds (``"stuck"``,
 or ``"stopped off goal"`` when it stands where its estimate says the goal is),
-when the localizer reports a non-finite pose or uncertainty (``"localizer failed"``), or
-at once when no path exists (the robot stays put; reason ``"no path"``). A start or goal
-inside an obstacle or off the map is refused when the scene is loaded. Run i of a scene
-uses task ``i % len(tasks)`` and crowd seed ``seed + i`` for every localizer and planner,
-so the combinations face the same crowds.
+when the localizer reports a non-finite pose or uncertainty (``"localizer failed"``),
+when the robot's reactive layer drives it to a non-finite pose (``"controller failed"``,
+`crowdmap.errors.SimulationError`), or at once when no path exists (the robot stays put;
+reason ``"no path"``). A start or goal inside an obstacle or off the map is refused when
+the scene is loaded. Run i of a scene uses task ``i % len(tasks)`` and crowd seed
+``seed + i`` for every localizer and planner, so the combinations face the same crowds.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from crowdmap._config import (
 )
 from crowdmap._extras import require
 from crowdmap._files import save_figure
-from crowdmap.errors import InputError
+from crowdmap.errors import InputError, SimulationError
 from crowdmap.experiments import MAPPING_DURATION
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
@@ -220,7 +221,7 @@ class NavigationRun:
         Outcome; reason is ``"goal"``, ``"collision-pedestrian"``, ``"collision-wall"``,
         ``"collision-obstacle"``, ``"timeout"``, ``"stuck"``, ``"stopped off goal"``
         (stuck where the estimate is within the goal tolerance, the truth not),
-        ``"localizer failed"`` or ``"no path"``.
+        ``"localizer failed"``, ``"controller failed"`` or ``"no path"``.
     time
         Duration of the run, s (the time to goal when successful).
     metrics
@@ -466,7 +467,11 @@ def run_navigation(
         k += 1
         speed = lost.speed_factor(uncertainty, k * dt)
         command = follower.command(estimate) * speed
-        obs, truth = episode.step(command)
+        try:
+            obs, truth = episode.step(command)
+        except SimulationError:
+            reason = "controller failed"
+            break
         if speed == 0.0 and loc is not None and k % relocalize_every == 0:
             loc.request_update()  # standing still: let the filter use what it sees
         cycle = drive.step(obs, true_pose=truth.robot_pose)
@@ -740,7 +745,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %, clipped at 0),
     ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
-    ``stuck``, ``stopped_off_goal``, ``localizer_failed``, ``no_path``,
+    ``stuck``, ``stopped_off_goal``, ``localizer_failed``, ``controller_failed``, ``no_path``,
     ``runs_with_stops`` (runs in which the robot stopped to relocalize), ``stops_mean``,
     ``stopped_time_mean``, ``slowed_time_mean``, ``time_to_goal_mean`` (successful runs),
     ``path_length_mean``, ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
@@ -777,6 +782,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
             "stuck": reasons.count("stuck"),
             "stopped_off_goal": reasons.count("stopped off goal"),
             "localizer_failed": reasons.count("localizer failed"),
+            "controller_failed": reasons.count("controller failed"),
             "no_path": reasons.count("no path"),
             "runs_with_stops": sum(float(r.get("stops", 0.0)) > 0 for r in rows),
             "stops_mean": mean("stops") if all("stops" in r for r in rows) else math.nan,

@@ -213,6 +213,12 @@ class CrowdEpisode:
             Desired velocity (vx, vy) in the robot frame (x forward, y left), m/s. The
             robot's ORCA behaviour avoids people on the way and its differential drive does
             what it can (a sideways request turns the robot first).
+
+        Raises
+        ------
+        SimulationError
+            If the robot's behaviour drove it to a non-finite pose (the episode cannot
+            go on).
         """
         if self._engine is None:
             raise InputError("step: call reset(seed=...) first")

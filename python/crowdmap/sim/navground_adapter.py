@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crowdmap._config import Count, Flag, NonNegative, Positive, PositiveOrInf, settings
-from crowdmap.errors import InputError
+from crowdmap.errors import InputError, SimulationError
 from crowdmap.geometry import wrap_angle
 from crowdmap.sim.scene import Scene
 
@@ -367,10 +367,23 @@ class Engine:
     def step(self) -> list[str]:
         """Advance one step. Returns what the robot collided with (``"pedestrian"``,
         ``"wall"``, ``"obstacle"``), one entry per contact during the step; the contacts
-        between pedestrians are left in `pedestrian_contacts`."""
+        between pedestrians are left in `pedestrian_contacts`.
+
+        Raises
+        ------
+        SimulationError
+            If the robot's pose is no longer finite (its behaviour returned NaN).
+        """
         start = time.perf_counter()
         self.world.update(self.config.dt)
         self.physics_seconds += time.perf_counter() - start
+        if not (np.all(np.isfinite(self.robot.position)) and math.isfinite(self.robot.orientation)):
+            # navground's Python social force can take the square root of a negative
+            # rounding residue and return a NaN velocity; nothing after that is physics
+            raise SimulationError(
+                f"t = {self.time + self.config.dt:.1f} s: the robot's "
+                f"{self.config.robot.behavior!r} behaviour moved it to a non-finite pose"
+            )
         self._steps += 1
         self._recorded += 1
         if self._recorded >= _RECORD_SPAN:
