@@ -10,8 +10,9 @@ planner, so that only the reactive layer differs. Variants: today's ORCA as it r
 (holonomic planning on a differential drive, no acceleration or turn limits), then every
 navground behaviour with and without the differential drive's limits (nav2's
 velocity-smoother limits) and, for ORCA, each limit alone and the effective centre. Prints per scene
-and variant the success rate, collisions with people and with geometry, timeouts and the
-mean #CA actions, and writes ``result.json``. The crowd seeds default to 100 onwards,
+and variant the success rate, collisions with people and with geometry, timeouts, stuck
+runs, runs whose behaviour drove the robot to a non-finite pose ("controller failed") and
+the mean #CA actions, and writes ``result.json``. The crowd seeds default to 100 onwards,
 not the 0-49 that Table 2 reports.
 """
 
@@ -108,7 +109,7 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(flow_maps,)) as pool:
         for scene_name, variant, record in pool.map(_one, jobs):
             results.setdefault(scene_name, {}).setdefault(variant, []).append(record)
-    print(f"{'scene':11s} {'variant':34s} success  people  geometry  timeout  stuck  #CA")
+    print(f"{'scene':11s} {'variant':34s} success  people  geometry  timeout  stuck  failed  #CA")
     for scene_name, by_variant in results.items():
         for variant, rows in by_variant.items():
             reasons = [str(r["reason"]) for r in rows]
@@ -118,6 +119,7 @@ def main() -> None:
                 f"{reasons.count('collision-pedestrian'):6d}  "
                 f"{sum(x in ('collision-wall', 'collision-obstacle') for x in reasons):8d}  "
                 f"{reasons.count('timeout'):7d}  {reasons.count('stuck'):5d}  "
+                f"{reasons.count('controller failed'):6d}  "
                 f"{np.mean([float(r['ca_actions']) for r in rows]):5.1f}",
                 flush=True,
             )
