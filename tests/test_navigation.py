@@ -356,7 +356,9 @@ def test_a_robot_behaviour_returning_nan_ends_the_run(monkeypatch: pytest.Monkey
 
     monkeypatch.setattr(adapter.Engine, "command_robot", failing)
     scene = parse_scene(EMPTY, "empty.yaml")
-    run = run_navigation(scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, FAST)
+    run = run_navigation(
+        scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, FAST
+    )
     assert run.reason == "controller failed" and not run.success
     assert math.isclose(run.time, 1.1)
     assert np.all(np.isfinite(run.truth))
