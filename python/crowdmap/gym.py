@@ -296,14 +296,9 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         except SimulationError:  # as in the navigation experiment: the run ends, recorded
             terms = dict.fromkeys(("progress", "goal", "collision", "step"), 0.0)
             reward = 0.0 if self.reward_fn is None else self.reward_fn(terms)
-            info = {"reward_terms": terms, "time": self._truth.time}
-            return (
-                self._observe(),
-                float(reward),
-                True,
-                False,
-                {**info, "outcome": "controller failed"},
-            )
+            failed = {"reward_terms": terms, "time": self._truth.time}
+            failed["outcome"] = "controller failed"
+            return self._observe(), float(reward), True, False, failed
         dt = self._episode.dt
         estimate = self._drive.step(obs, true_pose=truth.robot_pose).estimates[self.localizer_name]
         std = 0.0 if self._loc is None else position_std(self._loc.estimate.covariance)
