@@ -174,12 +174,12 @@ class EngineConfig:
         further ahead (navground's own default is 10 s).
     safety_margin
         Extra clearance kept by the pedestrians' avoidance, m (from each other, the walls
-        and the robot). At the scenes' densities (0.05 to 0.13 people/m², Fruin's level
-        of service A: free flow, no conflicts) real pedestrians do not touch; with
-        0.05 m the simulated ones did, 0.11 to 0.20 times a minute each, and with 0.15 m
-        0.006 to 0.05, walking 1 to 2 % slower, with as many jams (``python
-        benchmarks/crowd_health.py``; margins 0.05 to 0.2 m were compared with the robot
-        out of the scene, before any navigation run; the README gives the numbers).
+        and the robot). At the scenes' densities (Fruin's level of service A: free flow,
+        no conflicts) real pedestrians do not touch; with a smaller margin the simulated
+        ones touched each other often, and 0.15 m is the largest that kept the crowd's
+        speed and jams as they were (margins compared with the robot out of the scene,
+        before any navigation run, ``python benchmarks/crowd_health.py``; the README's
+        "Crowd health" gives the numbers).
     robot
         The robot's reactive layer.
     wheel_axis
