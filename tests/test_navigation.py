@@ -199,6 +199,7 @@ def test_plan_and_navigation_commands(tmp_path) -> None:
         "--json",
     )
     assert res.returncode == 0, res.stderr
+    assert "has no cells with people on the planning grid" in res.stderr  # a blank map
     out = json.loads(res.stdout)
     assert out["found"] and out["length"] > 15
     assert out["path"][0] == [2.0, 5.0] and out["path"][-1] == [17.0, 5.0]

@@ -110,6 +110,13 @@ def plan_command(
         inflation=radius + 0.1 if inflation is None else inflation,
         params=params,
     )
+    if occupancy is not None and not costmap.observed.any():
+        x0, y0, x1, y1 = flow_map.grid.extent
+        typer.echo(
+            f"note: {map_path} (x {x0:g}..{x1:g} m, y {y0:g}..{y1:g} m) has no cells "
+            "with people on the planning grid: the path follows distance alone",
+            err=True,
+        )
     result = make_planner(planner, costmap, snap=snap).plan(s, g)
     if plot is not None:
         _plot_plan(costmap, flow_map, result, plot, planner)
