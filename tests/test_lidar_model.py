@@ -171,7 +171,9 @@ def reference(
     y = poses[:, 1:2] + r * np.sin(heading)
     rows, cols, inside = model.grid.cell_of(np.column_stack((x.ravel(), y.ravel())))
     d = np.where(inside, model.distance[rows, cols], model.max_distance).reshape(len(poses), -1)
-    raw = ndimage.distance_transform_edt(~occupied) * model.grid.resolution
+    # distances to the obstacles' surface: occupied cells with a free 4-neighbour
+    surface = occupied & ~ndimage.binary_erosion(occupied, border_value=1)
+    raw = ndimage.distance_transform_edt(~surface) * model.grid.resolution
     near = (inside & (raw[rows, cols] < model.beam_skip_distance)).reshape(len(poses), -1)
     kept = near.sum(axis=0) >= model.beam_skip_threshold * len(poses)
     if np.sum(~kept) > model.beam_skip_error_threshold * kept.size:
@@ -312,3 +314,49 @@ def test_bad_scan_and_poses_name_them(room):
         model.usable_beams(obs.lidar, poses=[1.0, 2.0])
     with pytest.raises(InputError, match=r"^poses: expected finite values"):
         model.log_likelihood([[np.nan, 0.0, 0.0]], obs.lidar)
+
+
+# ---------------------------------------------------------------- filled obstacles
+
+DISC = """
+name: disc
+bounds: [0, 0, 30, 30]
+obstacles:
+  - {name: fountain, circle: {center: [15, 15], radius: 5}}
+pedestrians:
+  - name: far
+    count: 1
+    route: {loop: [[2, 2], [2.01, 2]], width: 0}
+robot:
+  starts: [[21, 15, 1.5708]]
+"""
+
+
+def test_an_end_point_inside_a_filled_obstacle_is_not_a_hit():
+    """Distances are to the surface: 0.3 m inside the disc scores as 0.3 m outside."""
+    scene = parse_scene(DISC, "disc.yaml")
+    grid, occupied = occupancy_grid(scene)
+    assert occupied[grid.cell_of(np.array([[15.0, 15.0]]))[:2]].all()  # the disc is filled
+    model = LikelihoodFieldModel(grid, occupied, np.array([0.0]))
+    rows, cols, _ = grid.cell_of(np.array([[15.0, 15.0], [19.7, 15.0], [20.3, 15.0]]))
+    centre, inside, outside = model.distance[rows, cols]
+    assert centre == model.max_distance  # 5 m from the surface, capped
+    assert inside == pytest.approx(outside, abs=grid.resolution)
+    assert inside > 0.2
+
+
+def test_poses_closer_to_a_round_obstacle_do_not_score_better():
+    """A robot 1 m from a filled disc with nothing else in range: poses moved towards
+    the disc must score worse than the true pose (against the filled disc they had
+    scored as well, which pulled the filter inwards and, round the disc, along it)."""
+    scene = parse_scene(DISC, "disc.yaml")
+    grid, occupied = occupancy_grid(scene)
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    model = LikelihoodFieldModel(grid, occupied, angles, max_beams=360, beam_skip=False)
+    truth = np.array([21.0, 15.0, np.pi / 2])
+    scan = ray_cast(grid, occupied, truth, angles)
+    inward = truth + np.array([[-d, 0.0, 0.0] for d in (0.1, 0.2, 0.3)])
+    outward = truth + np.array([[d, 0.0, 0.0] for d in (0.1, 0.2, 0.3)])
+    ll_true = model.log_likelihood(truth[None], scan)[0]
+    assert np.all(model.log_likelihood(inward, scan) < ll_true)
+    assert np.all(model.log_likelihood(outward, scan) < ll_true)

@@ -1,8 +1,9 @@
 """The lidar likelihood-field measurement model (AMCL's baseline), aware of people.
 
 The static map is an occupancy grid; its distance transform gives, for any point, the
-distance to the nearest obstacle. A beam of range r from a particle's pose ends at a point
-whose distance d to the nearest obstacle scores
+distance to the nearest obstacle surface (an occupied cell with a free neighbour). A beam
+of range r from a particle's pose ends at a point whose distance d to the nearest surface
+scores
 
     p = z_hit * exp(-d^2 / (2 sigma_hit^2)) + z_rand / max_range
 
@@ -10,6 +11,16 @@ whose distance d to the nearest obstacle scores
 sigma_hit = 0.2 m, max_beams = 60; beams at the maximum range carry no endpoint and are
 skipped, as there). A particle's log-likelihood is the sum of log p over the beams used;
 AMCL instead adds p^3 over the beams, an ad-hoc sharpening that is not a likelihood.
+
+The distance is to the surface, not to the nearest occupied cell, because a beam stops at
+an obstacle's surface: a map a robot builds marks the cells where its beams ended and
+leaves the inside of a fountain or a pillar unknown, but a map rasterised from geometry
+(`crowdmap.sim.occupancy`) fills it. Against a filled obstacle every end point inside it
+scores as a perfect hit, so a particle placed too close to the obstacle loses nothing for
+the beams that then end inside; the filter drifts towards obstacles, and where they are
+round (a fountain, with the rest of the map out of range) that drift becomes a drift along
+the obstacle, which the scan cannot see. Against the surface, an end point inside is as
+unlikely as one at the same depth outside.
 
 People are not in the map, which is the point: in a crowd they end many beams short, and
 scoring those beams as if they hit the map pulls particles toward wherever a wall, planter
@@ -54,7 +65,8 @@ class LikelihoodFieldModel:
     Parameters
     ----------
     grid, occupied
-        The occupancy grid: `grid` and a boolean array of its shape, True = obstacle.
+        The occupancy grid: `grid` and a boolean array of its shape, True = obstacle
+        (filled or surface only: distances are to the surface either way).
     beam_angles
         Shape (B,): the scan's beam directions in the robot frame, rad.
     max_range
@@ -147,9 +159,12 @@ class LikelihoodFieldModel:
         self.beam_angles = angles[self.beams]
         # unit vectors of the used beams in the robot frame, for the people test
         self._beam_dirs = np.column_stack((np.cos(self.beam_angles), np.sin(self.beam_angles)))
+        # the obstacles' surface: occupied cells with a free 4-neighbour (cells beyond the
+        # grid's edge count as occupied, so an obstacle cut by the edge is not surface there)
+        surface = occ & ~ndimage.binary_erosion(occ, border_value=1)
         distance = (
-            ndimage.distance_transform_edt(~occ) * grid.resolution
-            if occ.any()
+            ndimage.distance_transform_edt(~surface) * grid.resolution
+            if surface.any()
             else np.full(grid.shape, np.inf)
         )
         self.distance = np.minimum(distance, self.max_distance)
