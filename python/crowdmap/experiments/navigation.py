@@ -290,6 +290,8 @@ class NavigationStep:
         The particle filter's particles (None for a localizer without them).
     path : (K, 2)
         The path the robot follows, world frame, m.
+    odometry : (3,)
+        The wheel odometry's pose, in its own frame (dead reckoning, for comparison).
     """
 
     time: float
@@ -298,6 +300,7 @@ class NavigationStep:
     estimate: NDArray[np.float64]
     particles: NDArray[np.float64] | None
     path: NDArray[np.float64]
+    odometry: NDArray[np.float64]
 
 
 def scene_costmap(
@@ -482,7 +485,15 @@ def run_navigation(
         if on_step is not None:
             cloud = getattr(getattr(loc, "filter", None), "particles", None)
             on_step(
-                NavigationStep(obs.time, truth.xy, truth.robot_pose, estimate, cloud, follower.path)
+                NavigationStep(
+                    obs.time,
+                    truth.xy,
+                    truth.robot_pose,
+                    estimate,
+                    cloud,
+                    follower.path,
+                    obs.odometry,
+                )
             )
         if truth.collisions:
             reason = f"collision-{truth.collisions[0]}"
