@@ -53,6 +53,27 @@ def test_map_and_evaluate_on_a_real_recording(tmp_path, eth_ucy_scene: Callable[
     assert meta["sources"] == [str(folder / "obsmat.txt")]
 
 
+def test_replay_localize_notes_a_map_of_another_place_and_refuses_a_negative_from(
+    tmp_path, eth_ucy_scene: Callable[[str], Path]
+):
+    zara01, hotel = eth_ucy_scene("zara01").parent, eth_ucy_scene("hotel").parent
+    for folder, name in ((zara01, "z.npz"), (hotel, "h.npz")):
+        made = crowdmap("map", folder, "--until", "216", "--out", tmp_path / name)
+        assert made.returncode == 0, made.stderr
+    own = crowdmap("replay-localize", zara01, "--map", tmp_path / "z.npz", "--from", "216")
+    assert own.returncode == 0, own.stderr
+    assert "note:" not in own.stderr
+    other = crowdmap("replay-localize", zara01, "--map", tmp_path / "h.npz", "--from", "216")
+    assert other.returncode == 0, other.stderr
+    note = other.stderr.strip().splitlines()
+    assert len(note) == 1 and note[0].startswith("note: 0 % of") and "this place" in note[0]
+    bad = crowdmap("replay-localize", zara01, "--map", tmp_path / "z.npz", "--from", "-5")
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert bad.stderr.strip() == (
+        "crowdmap: error: --from: expected a time >= 0 s after the first frame, got -5"
+    )
+
+
 @pytest.mark.parametrize(
     ("content", "args", "expected"),
     [

@@ -409,6 +409,8 @@ def replay_localize_command(
         raise InputError("--track: a bag replays its own robot; leave --track auto")
     if track != "auto" and not track.isdigit():
         raise InputError(f"--track: expected a pedestrian id or auto, got {track!r}")
+    if not start >= 0:
+        raise InputError(f"--from: expected a time >= 0 s after the first frame, got {start:g}")
     pose = None if start_pose is None else parse_pose(start_pose, "--start-pose")
     if out is not None:
         check_writable(out, "--out")
@@ -430,6 +432,15 @@ def replay_localize_command(
         if track_id is not None and not np.any(tracks.id == track_id):
             raise InputError(f"--track: {data} has no pedestrian {track_id}")
         first = float(tracks.t.min())
+        later = tracks.xy[tracks.t >= start + first]
+        share = watched_share(flow_map, later)
+        if len(later) and share < 0.5:
+            typer.echo(
+                f"note: {100 * share:.0f} % of {data}'s positions after --from are in cells "
+                f"{map_path} has watched; is it a map of this place, in this frame? Off the "
+                "map the crowd cannot correct the odometry",
+                err=True,
+            )
         result = replay_localize(tracks, flow_map, start + first, track_id, seed=seed)
     if out is not None:
         write_text(out, _trajectory_csv(result))
@@ -454,6 +465,19 @@ def replay_localize_command(
             f"  {method:9s} rmse {e['rmse']:.2f} m   mse {e['mse']:.2f} m²   "
             f"final {e['final_error']:.2f} m   heading {np.rad2deg(e['heading_error']):.1f} deg"
         )
+
+
+def watched_share(flow_map: FlowMap, xy: np.ndarray) -> float:
+    """Share of the points `xy` (N, 2), m, in cells `flow_map` watched (coverage > 0 or
+    people counted; with unknown coverage, people counted), as the flow model counts
+    them; NaN for no points."""
+    if not len(xy):
+        return float("nan")
+    rows, cols, inside = flow_map.grid.cell_of(xy)
+    seen = flow_map.cell_count > 0
+    if flow_map.coverage is not None:
+        seen |= np.nan_to_num(flow_map.coverage) > 0
+    return float(np.mean(inside & seen[rows, cols]))
 
 
 def _trajectory_csv(result: ReplayResult) -> str:
