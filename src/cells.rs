@@ -100,6 +100,9 @@ struct Cell {
     recounted: bool,
     /// Index of the sample's last by (key, arrival), once the sample is full.
     last: usize,
+    /// The sample's first `sorted` movements are in (key, arrival) order (those after
+    /// them came since the sample was last sorted).
+    sorted: usize,
 }
 
 /// Largest dense index, entries (4 bytes each), and its largest size per cell stored.
@@ -152,8 +155,8 @@ impl DenseIndex {
     }
 }
 
-/// A cell's sample is first allocated for this many movements (then doubles up to the
-/// cap).
+/// A cell's sample is first allocated for at least this many movements (then at least
+/// doubles, up to the cap).
 const FIRST_CAPACITY: usize = 16;
 
 /// How many movements ahead `CellStore::ingest` prefetches a cell's sample end.
@@ -190,6 +193,47 @@ pub struct Chunk<'a> {
     pub time: &'a [f64],
     /// Movements counted in their cell but not sampled.
     pub slow: &'a [bool],
+}
+
+/// A chunk of N movements as `CellStore::ingest_from` reads them: movement `j`'s cell,
+/// whether it is slow and its sampling key are read for every movement, its velocity and
+/// time only if it enters its cell's sample.
+pub trait Movements {
+    /// N.
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// (row, col) of movement `j`'s cell.
+    fn cell(&self, j: usize) -> (i64, i64);
+    /// Counted in its cell but not sampled.
+    fn slow(&self, j: usize) -> bool;
+    fn priority(&self, j: usize) -> u64;
+    /// The float key (read only by a store with `KeyKind::Float`).
+    fn key(&self, j: usize) -> f64;
+    /// Velocity (m/s) and time (s, NaN: unknown).
+    fn velocity_time(&self, j: usize) -> ([f64; 2], f64);
+}
+
+impl Movements for Chunk<'_> {
+    fn len(&self) -> usize {
+        self.rows.len()
+    }
+    fn cell(&self, j: usize) -> (i64, i64) {
+        (self.rows[j], self.cols[j])
+    }
+    fn slow(&self, j: usize) -> bool {
+        self.slow[j]
+    }
+    fn priority(&self, j: usize) -> u64 {
+        self.priority[j]
+    }
+    fn key(&self, j: usize) -> f64 {
+        self.key.map_or(0.0, |k| k[j])
+    }
+    fn velocity_time(&self, j: usize) -> ([f64; 2], f64) {
+        (self.velocity[j], self.time[j])
+    }
 }
 
 /// The dirty cells, in the order they were first fed.
@@ -297,52 +341,57 @@ impl CellStore {
     /// Add a chunk: every movement counts in its cell, the non-slow ones compete for the
     /// cell's sample and mark it dirty. New cells are dirty too.
     pub fn ingest(&mut self, chunk: &Chunk<'_>) {
-        let n = chunk.rows.len();
-        let slots: Vec<u32> = (0..n)
-            .map(|i| self.slot((chunk.rows[i], chunk.cols[i])) as u32)
-            .collect();
-        // Visit the movements cell by cell (a stable counting sort by slot): the cells'
-        // memory is then walked in order instead of at random.
-        let mut start = vec![0u32; self.cells.len() + 1];
-        for &s in &slots {
-            start[s as usize + 1] += 1;
-        }
-        for s in 1..start.len() {
-            start[s] += start[s - 1];
-        }
-        let mut order = vec![0u32; n];
-        for (i, &s) in slots.iter().enumerate() {
-            order[start[s as usize] as usize] = i as u32;
-            start[s as usize] += 1;
-        }
-        for (j, &i) in order.iter().enumerate() {
-            // the sample ends of the cells a few movements ahead are cache misses: start them
-            if let Some(&ahead) = order.get(j + PREFETCH_AHEAD) {
+        self.ingest_from(chunk);
+    }
+
+    /// `ingest` of any `Movements`.
+    pub fn ingest_from(&mut self, chunk: &impl Movements) {
+        let n = chunk.len();
+        let slots: Vec<u32> = (0..n).map(|j| self.slot(chunk.cell(j)) as u32).collect();
+        let order = by_slot(&slots, self.cells.len());
+        let float = self.kind == KeyKind::Float;
+        let mut at = 0;
+        while at < n {
+            // the movements of one cell, in the order fed
+            let s = slots[order[at] as usize] as usize;
+            let mut end = at + 1;
+            while end < n && slots[order[end] as usize] as usize == s {
+                end += 1;
+            }
+            // the sample ends of the next cells are cache misses: start them
+            if let Some(&ahead) = order.get(end + PREFETCH_AHEAD) {
                 prefetch(&self.cells[slots[ahead as usize] as usize].sample);
             }
-            let i = i as usize;
-            let s = slots[i] as usize;
             let cell = &mut self.cells[s];
-            cell.count += 1;
+            cell.count += (end - at) as u64;
             if !cell.recounted {
                 cell.recounted = true;
                 self.recounted.push(s);
             }
-            if chunk.slow[i] {
-                continue;
+            let offered = order[at..end]
+                .iter()
+                .filter(|&&j| !chunk.slow(j as usize))
+                .count();
+            reserve(&mut cell.sample, offered, self.cap);
+            for &j in &order[at..end] {
+                let j = j as usize;
+                if chunk.slow(j) {
+                    continue;
+                }
+                if !cell.dirty {
+                    cell.dirty = true;
+                    self.dirty.push(s);
+                }
+                let new = Sample {
+                    priority: chunk.priority(j),
+                    key: if float { chunk.key(j) } else { 0.0 },
+                    velocity: [0.0; 2],
+                    time: 0.0,
+                    arrival: self.arrivals + j as u64,
+                };
+                offer(cell, new, self.cap, self.kind, || chunk.velocity_time(j));
             }
-            if !cell.dirty {
-                cell.dirty = true;
-                self.dirty.push(s);
-            }
-            let new = Sample {
-                priority: chunk.priority[i],
-                key: chunk.key.map_or(0.0, |k| k[i]),
-                velocity: chunk.velocity[i],
-                time: chunk.time[i],
-                arrival: self.arrivals + i as u64,
-            };
-            offer(cell, new, self.cap, self.kind);
+            at = end;
         }
         self.arrivals += n as u64;
     }
@@ -372,13 +421,7 @@ impl CellStore {
         for &s in &dirty {
             let cell = &mut self.cells[s];
             cell.dirty = false;
-            // (key, arrival) is a total order, so an unstable sort is deterministic
-            match kind {
-                KeyKind::Priority => cell
-                    .sample
-                    .sort_unstable_by_key(|s| (s.priority, s.arrival)),
-                KeyKind::Float => cell.sample.sort_unstable_by(|a, b| kind.cmp(a, b)),
-            }
+            sort_sample(cell, kind);
             cell.last = cell.sample.len().saturating_sub(1);
             cell.sample.iter().for_each(&mut emit);
             total += cell.sample.len();
@@ -418,23 +461,97 @@ impl CellStore {
     }
 }
 
-/// Offer `new` to `cell`'s bottom-`cap` sample: kept if the sample is not full or if it
-/// comes before the sample's last, which it then replaces.
-fn offer(cell: &mut Cell, new: Sample, cap: usize, kind: KeyKind) {
+/// The movements of a chunk ordered by cell slot (`slots`, each below `cells`), those of
+/// one cell in the order fed: a stable counting sort, or for a chunk much smaller than
+/// the store a sort of (slot, index) pairs, which touches no per-cell array.
+fn by_slot(slots: &[u32], cells: usize) -> Vec<u32> {
+    let n = slots.len();
+    if n < cells / 8 {
+        let mut pairs: Vec<u64> = slots
+            .iter()
+            .enumerate()
+            .map(|(j, &s)| (s as u64) << 32 | j as u64)
+            .collect();
+        pairs.sort_unstable();
+        return pairs.into_iter().map(|p| p as u32).collect();
+    }
+    let mut start = vec![0u32; cells + 1];
+    for &s in slots {
+        start[s as usize + 1] += 1;
+    }
+    for s in 1..start.len() {
+        start[s] += start[s - 1];
+    }
+    let mut order = vec![0u32; n];
+    for (j, &s) in slots.iter().enumerate() {
+        order[start[s as usize] as usize] = j as u32;
+        start[s as usize] += 1;
+    }
+    order
+}
+
+/// Make room in `sample` for `more` movements (at most `cap` in all) with one
+/// allocation: at least double the room (from `FIRST_CAPACITY`), as `Vec` would, but
+/// never beyond `cap`.
+fn reserve(sample: &mut Vec<Sample>, more: usize, cap: usize) {
+    let need = (sample.len() + more).min(cap);
+    if need > sample.capacity() {
+        let room = need.max(2 * sample.capacity()).max(FIRST_CAPACITY).min(cap);
+        sample.reserve_exact(room - sample.len());
+    }
+}
+
+/// Offer `new` (whose velocity and time `fill` gives, called only if it is kept) to
+/// `cell`'s bottom-`cap` sample: kept if the sample is not full or if it comes before the
+/// sample's last, which it then replaces.
+fn offer(
+    cell: &mut Cell,
+    mut new: Sample,
+    cap: usize,
+    kind: KeyKind,
+    fill: impl FnOnce() -> ([f64; 2], f64),
+) {
     let sample = &mut cell.sample;
     if sample.len() < cap {
-        if sample.capacity() == 0 {
-            // Vec would start at 4 and double: most of a busy cell's reallocations
-            sample.reserve_exact(FIRST_CAPACITY.min(cap));
-        }
+        (new.velocity, new.time) = fill();
         sample.push(new);
         if sample.len() == cap {
             cell.last = last_of(sample, kind);
         }
     } else if kind.before(&new, &sample[cell.last]) {
+        (new.velocity, new.time) = fill();
         sample[cell.last] = new;
+        cell.sorted = cell.sorted.min(cell.last);
         cell.last = last_of(sample, kind);
     }
+}
+
+/// At most this many movements added since a sample was last sorted are inserted into it
+/// one by one; more, and it is sorted anew.
+const INSERT_MAX: usize = 16;
+
+/// Sort `cell`'s sample by (key, arrival): a total order, so any sort gives the same
+/// order. A sample sorted before and fed a few movements since (a small update) has
+/// them inserted into its sorted part.
+fn sort_sample(cell: &mut Cell, kind: KeyKind) {
+    let sample = &mut cell.sample;
+    let sorted = cell.sorted.min(sample.len());
+    if sample.len() - sorted <= INSERT_MAX {
+        for i in sorted..sample.len() {
+            let new = sample[i];
+            let at = sample[..i].partition_point(|s| kind.before(s, &new));
+            sample[at..=i].rotate_right(1);
+        }
+    } else {
+        match kind {
+            // one u128 comparison: priority, then arrival
+            KeyKind::Priority => {
+                sample.sort_unstable_by_key(|s| (s.priority as u128) << 64 | s.arrival as u128)
+            }
+            KeyKind::Float => sample.sort_unstable_by(|a, b| kind.cmp(a, b)),
+        }
+    }
+    cell.sorted = sample.len();
 }
 
 /// Index of the last sample by (key, arrival).
@@ -513,6 +630,55 @@ mod tests {
                 let mut got = Vec::new();
                 store.take_dirty(|s| got.push(s.velocity[0]));
                 assert_eq!(got, want, "{kind:?}, chunks of {step}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_sample_taken_between_chunks_is_sorted_as_a_fresh_one() {
+        // many small takes (the insertion of a few new movements) and a few large ones
+        let n = 600;
+        let prio: Vec<u64> = (0..n as u64).map(|i| (i * 2_654_435_761) % 1009).collect();
+        let key: Vec<f64> = prio.iter().map(|&p| (p % 97) as f64).collect();
+        let velocity: Vec<[f64; 2]> = (0..n).map(|i| [i as f64, 0.0]).collect();
+        let (rows, time, slow) = (vec![0i64; n], vec![0.0; n], vec![false; n]);
+        for kind in [KeyKind::Priority, KeyKind::Float] {
+            for cap in [7, 40] {
+                let mut store = CellStore::new(cap, kind);
+                let mut fresh_order = Vec::new();
+                let mut start = 0;
+                for (step, size) in [1, 2, 1, 30, 3, 1, 100, 5].iter().cycle().enumerate() {
+                    let end = (start + size).min(n);
+                    store.ingest(&chunk_of(
+                        &rows[start..end],
+                        &prio[start..end],
+                        (kind == KeyKind::Float).then_some(&key[start..end]),
+                        &velocity[start..end],
+                        &time[start..end],
+                        &slow[start..end],
+                    ));
+                    start = end;
+                    let mut got = Vec::new();
+                    store.take_dirty(|s| got.push(s.velocity[0] as usize));
+                    // the reference: a stable sort of everything fed so far, its `cap` first
+                    fresh_order.clear();
+                    fresh_order.extend(0..end);
+                    fresh_order.sort_by(|&a, &b| {
+                        let sample = |i: usize| Sample {
+                            priority: prio[i],
+                            key: key[i],
+                            velocity: velocity[i],
+                            time: 0.0,
+                            arrival: i as u64,
+                        };
+                        kind.cmp(&sample(a), &sample(b))
+                    });
+                    fresh_order.truncate(cap);
+                    assert_eq!(got, fresh_order, "{kind:?}, cap {cap}, step {step}");
+                    if end == n {
+                        break;
+                    }
+                }
             }
         }
     }

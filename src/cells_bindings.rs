@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 
 use crate::cells::{self, Chunk, KeyKind};
-use crate::kmeans::{cluster_cell, KMeansParams};
+use crate::kmeans::{cluster_cell_with, KMeansParams, Scratch};
 use crate::modes::{cell_modes, kappa_from_resultant, CellModes, Clustering, ModeOptions};
 
 type DirtyOut<'py> = (
@@ -54,6 +54,68 @@ fn splitmix64(x: u64) -> u64 {
 /// `crowdmap.mapper._cell_seeds`; keys are reinterpreted as u64, as numpy's astype does).
 fn cell_seed(seed: u64, (row, col): (i64, i64)) -> u64 {
     splitmix64(splitmix64(row as u64 ^ splitmix64(seed)) ^ col as u64)
+}
+
+/// `crowdmap.grid.cell_indices` of one coordinate: floor((v - origin) / resolution +
+/// 1e-9) cast as numpy casts a float to int64 (a value outside its range, which no
+/// grid reaches, becomes its minimum).
+fn cell_index(v: f64, origin: f64, resolution: f64) -> i64 {
+    const BOUNDARY_EPS: f64 = 1e-9; // crowdmap.grid._BOUNDARY_EPS
+    let f = (v - origin) / resolution + BOUNDARY_EPS;
+    if !(i64::MIN as f64..-(i64::MIN as f64)).contains(&f) {
+        return i64::MIN;
+    }
+    // floor without libm's (x86_64's baseline has no rounding instruction): truncated
+    // toward zero, one less where that rounded a negative value up
+    let t = f as i64;
+    if (t as f64) > f {
+        t - 1
+    } else {
+        t
+    }
+}
+
+/// The observations `CellStore.feed` keeps (those inside the map), as the store reads
+/// them: a velocity is computed only for a movement that enters its cell's sample.
+struct Fed<'a> {
+    /// [x, y, l, theta] of every observation fed.
+    observations: &'a [[f64; 4]],
+    /// Index in `observations` of each movement kept, its cell, whether it is slow.
+    which: Vec<u32>,
+    cells: Vec<(i64, i64)>,
+    slow: Vec<bool>,
+    dt: f64,
+    /// splitmix64 of the mapper's seed.
+    salt: u64,
+    /// The mapper's index of the first observation.
+    first_index: u64,
+    time: Option<&'a [f64]>,
+}
+
+impl cells::Movements for Fed<'_> {
+    fn len(&self) -> usize {
+        self.which.len()
+    }
+    fn cell(&self, j: usize) -> (i64, i64) {
+        self.cells[j]
+    }
+    fn slow(&self, j: usize) -> bool {
+        self.slow[j]
+    }
+    fn priority(&self, j: usize) -> u64 {
+        let index = self.first_index.wrapping_add(self.which[j] as u64);
+        splitmix64(index ^ self.salt)
+    }
+    fn key(&self, _: usize) -> f64 {
+        0.0
+    }
+    fn velocity_time(&self, j: usize) -> ([f64; 2], f64) {
+        let i = self.which[j] as usize;
+        let [_, _, l, theta] = self.observations[i];
+        let speed = l / self.dt;
+        let time = self.time.map_or(f64::NAN, |t| t[i]);
+        ([speed * theta.cos(), speed * theta.sin()], time)
+    }
 }
 
 /// Per-cell bounded samples of a crowd-flow mapper (see `src/cells.rs`).
@@ -132,6 +194,88 @@ impl CellStore {
         // Run with the GIL held, so no Python code can change the borrowed arrays meanwhile.
         self.inner.ingest(&chunk);
         Ok(())
+    }
+
+    /// Feed N observations [x, y, l, theta] with everything `CrowdMapper.partial_fit` does
+    /// to them in numpy, in one pass (see `_core.pyi`). Returns None, having fed nothing,
+    /// if an observation is not finite or has l < 0; else (slow, outside) counts.
+    #[pyo3(signature = (
+        observations, dt, min_speed, seed, first_index, origin, resolution, extent=None,
+        time=None,
+    ))]
+    #[allow(clippy::too_many_arguments)] // the mapper's settings, one by one
+    fn feed(
+        &mut self,
+        observations: PyReadonlyArray2<'_, f64>,
+        dt: f64,
+        min_speed: f64,
+        seed: u64,
+        first_index: u64,
+        origin: (f64, f64),
+        resolution: f64,
+        extent: Option<(i64, i64, f64, f64, f64, f64)>,
+        time: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Option<(usize, usize)>> {
+        if self.inner.key_kind() != KeyKind::Priority {
+            return Err(PyValueError::new_err(
+                "feed: a store with float keys is fed its keys with ingest",
+            ));
+        }
+        let obs = observations.as_array();
+        let n = obs.nrows();
+        if obs.ncols() != 4
+            || n > u32::MAX as usize
+            || time.as_ref().is_some_and(|t| t.len().ok() != Some(n))
+        {
+            return Err(PyValueError::new_err(
+                "observations, time: expected shapes (N, 4) and (N,), N < 2^32",
+            ));
+        }
+        let flat: std::borrow::Cow<'_, [f64]> = match obs.as_slice() {
+            Some(flat) => flat.into(),
+            None => obs.iter().copied().collect::<Vec<f64>>().into(),
+        };
+        let rows_of: &[[f64; 4]] = flat.as_chunks().0;
+        if rows_of
+            .iter()
+            .any(|o| !o.iter().all(|v| v.is_finite()) || o[2] < 0.0)
+        {
+            return Ok(None);
+        }
+        let time = time.as_ref().map(slice_of);
+        let mut fed = Fed {
+            observations: rows_of,
+            which: Vec::with_capacity(n),
+            cells: Vec::with_capacity(n),
+            slow: Vec::with_capacity(n),
+            dt,
+            salt: splitmix64(seed),
+            first_index,
+            time: time.as_deref(),
+        };
+        let (mut slow_count, mut outside) = (0, 0);
+        for (i, &[x, y, l, _]) in rows_of.iter().enumerate() {
+            let slow = l / dt < min_speed;
+            slow_count += slow as usize;
+            let (row, col) = (
+                cell_index(y, origin.1, resolution),
+                cell_index(x, origin.0, resolution),
+            );
+            if let Some((n_rows, n_cols, x_min, y_min, x_max, y_max)) = extent {
+                let on_grid = (0..n_rows).contains(&row) && (0..n_cols).contains(&col);
+                let within = x >= x_min && x < x_max && y >= y_min && y < y_max;
+                if !(on_grid && within) {
+                    outside += 1;
+                    continue;
+                }
+            }
+            fed.which.push(i as u32);
+            fed.cells.push((row, col));
+            fed.slow.push(slow);
+        }
+        // Run with the GIL held, so no Python code can change the borrowed arrays meanwhile.
+        self.inner.ingest_from(&fed);
+        Ok(Some((slow_count, outside)))
     }
 
     /// Mark every cell dirty.
@@ -240,12 +384,13 @@ impl CellStore {
         // another Python thread touching the mapper meanwhile should wait, not fail
         let modes: Vec<Option<CellModes>> = (0..dirty.cells.len())
             .into_par_iter()
-            .map(|c| {
+            .map_init(Scratch::default, |scratch, c| {
                 let own = &points[offsets[c]..offsets[c + 1]];
                 if own.len() < min_observations.max(1) {
                     return None;
                 }
-                let cl = cluster_cell(own, params, elbow, cell_seed(seed, dirty.cells[c]));
+                let cell_seed = cell_seed(seed, dirty.cells[c]);
+                let cl = cluster_cell_with(own, params, elbow, cell_seed, scratch);
                 let at = (cl.k - 1) * max_k..cl.k * max_k;
                 let chosen = Clustering {
                     centers: &cl.centers[at.clone()],
@@ -312,5 +457,42 @@ impl CellStore {
     #[getter]
     fn bounds(&self) -> Option<(i64, i64, i64, i64)> {
         self.inner.bounds()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cell_index;
+
+    #[test]
+    fn cell_index_is_numpy_floor_then_cast() {
+        let values = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.5,
+            2.999_999_999_9,
+            -1e-12,
+            1e15 + 0.5,
+            -4.5e15,
+            9.3e18,
+            -9.3e18,
+            1e300,
+            -1e300,
+        ];
+        for v in values {
+            for (origin, resolution) in [(0.0, 1.0), (-0.25, 0.5), (3.0, 0.7)] {
+                let f = ((v - origin) / resolution + 1e-9f64).floor();
+                let numpy = if (i64::MIN as f64..-(i64::MIN as f64)).contains(&f) {
+                    f as i64
+                } else {
+                    i64::MIN
+                };
+                assert_eq!(cell_index(v, origin, resolution), numpy, "{v}");
+            }
+        }
     }
 }

@@ -335,6 +335,32 @@ class CellStore:
         ``priority`` (N,), ``velocity`` (N, 2) m/s, ``time`` (N,) s (NaN: unknown) and
         ``slow`` (N,) (counted, not sampled); ``key`` (N,) exactly when the store has
         float keys (ValueError otherwise, or on inconsistent shapes)."""
+    def feed(
+        self,
+        observations: NDArray[np.float64],
+        dt: float,
+        min_speed: float,
+        seed: int,
+        first_index: int,
+        origin: tuple[float, float],
+        resolution: float,
+        extent: tuple[int, int, float, float, float, float] | None = None,
+        time: NDArray[np.float64] | None = None,
+    ) -> tuple[int, int] | None:
+        """Feed N ``observations`` [x, y, l, theta] (N, 4) as `crowdmap.CrowdMapper`'s
+        ``partial_fit`` does without forgetting, in one pass: movement i (of the mapper's
+        ``first_index + i``) gets priority splitmix64(index ^ splitmix64(``seed``)),
+        velocity (l / ``dt``) (cos theta, sin theta), is slow below ``min_speed`` m/s
+        and lands in the cell of `crowdmap.grid.cell_indices` on the grid of ``origin``
+        and ``resolution``; with ``extent`` (rows, cols, x_min, y_min, x_max, y_max),
+        movements off those cells or outside that rectangle are counted, not fed.
+        ``time`` (N,) s, NaN if None. Only for a store without float keys (ValueError).
+
+        Returns
+        -------
+        tuple of (slow, outside) counts, or None
+            None, having fed nothing, if a value is not finite or an l is negative.
+        """
     def mark_all_dirty(self) -> None:
         """Mark every cell dirty (with forgetting, when the newest time advanced)."""
     def take_dirty(

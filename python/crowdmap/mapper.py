@@ -297,6 +297,10 @@ class CrowdMapper:
         CrowdMapper
             self.
         """
+        if self.half_life is None and self._feed(observations, time):
+            if source is not None and source not in self.sources_:
+                self.sources_.append(source)
+            return self
         obs = as_array(observations, "observations", ncols=4)
         if np.any(obs[:, 2] < 0):
             raise InputError("observations: column l (distance walked) must be >= 0")
@@ -337,6 +341,49 @@ class CrowdMapper:
         keys = None if self.half_life is None else self._time_keys(priority, when)
         self._store.ingest(rows, cols, priority, velocity, when, slow, keys)
         return self
+
+    def _feed(self, observations: ArrayLike, time: ArrayLike | None) -> bool:
+        """`partial_fit` without forgetting, in one call into the Rust core
+        (`_core.CellStore.feed`): the same validation, counts and samples as the numpy
+        path below it, which runs instead (and raises) when this returns False, having
+        fed nothing: input that is not a finite (N, 4) array with every l >= 0."""
+        try:
+            obs = np.asarray(observations, dtype=np.float64)
+        except (TypeError, ValueError):
+            return False
+        if obs.ndim != 2 or obs.shape[1] != 4:
+            return False
+        when = None
+        if time is not None:
+            try:
+                when = np.broadcast_to(as_array(time, "time"), (obs.shape[0],))
+            except (InputError, ValueError):
+                return False
+            when = np.ascontiguousarray(when, dtype=np.float64)
+        if self.grid is None or self.extent is None:  # both None or both set (__init__)
+            origin, resolution, bounds = self.origin, self.resolution, None
+        else:
+            n_rows, n_cols = self.grid.shape
+            origin, resolution = self.grid.origin, self.grid.resolution
+            bounds = (n_rows, n_cols, *self.extent)
+        fed = self._store.feed(
+            obs,
+            self.dt,
+            self.min_speed,
+            self.seed,
+            self.n_observations_,
+            (float(origin[0]), float(origin[1])),
+            resolution,
+            bounds,
+            when,
+        )
+        if fed is None:
+            return False
+        slow, outside = fed
+        self.n_observations_ += obs.shape[0]
+        self.n_slow_ += slow
+        self.n_outside_ += outside
+        return True
 
     def _time_keys(
         self, priority: NDArray[np.uint64], time: NDArray[np.float64]
