@@ -262,6 +262,7 @@ pub struct CellStore {
     arrivals: u64,
     /// (row_min, col_min, row_max, col_max) of the cells, None while empty.
     bounds: Option<(i64, i64, i64, i64)>,
+    sort_scratch: SortScratch,
 }
 
 impl CellStore {
@@ -278,6 +279,7 @@ impl CellStore {
             recounted: Vec::new(),
             arrivals: 0,
             bounds: None,
+            sort_scratch: SortScratch::default(),
         }
     }
 
@@ -421,7 +423,7 @@ impl CellStore {
         for &s in &dirty {
             let cell = &mut self.cells[s];
             cell.dirty = false;
-            sort_sample(cell, kind);
+            sort_sample(cell, kind, &mut self.sort_scratch);
             cell.last = cell.sample.len().saturating_sub(1);
             cell.sample.iter().for_each(&mut emit);
             total += cell.sample.len();
@@ -533,7 +535,7 @@ const INSERT_MAX: usize = 16;
 /// Sort `cell`'s sample by (key, arrival): a total order, so any sort gives the same
 /// order. A sample sorted before and fed a few movements since (a small update) has
 /// them inserted into its sorted part.
-fn sort_sample(cell: &mut Cell, kind: KeyKind) {
+fn sort_sample(cell: &mut Cell, kind: KeyKind, scratch: &mut SortScratch) {
     let sample = &mut cell.sample;
     let sorted = cell.sorted.min(sample.len());
     if sample.len() - sorted <= INSERT_MAX {
@@ -544,14 +546,59 @@ fn sort_sample(cell: &mut Cell, kind: KeyKind) {
         }
     } else {
         match kind {
-            // one u128 comparison: priority, then arrival
-            KeyKind::Priority => {
-                sample.sort_unstable_by_key(|s| (s.priority as u128) << 64 | s.arrival as u128)
-            }
+            KeyKind::Priority => sort_by_priority(sample, scratch),
             KeyKind::Float => sample.sort_unstable_by(|a, b| kind.cmp(a, b)),
         }
     }
     cell.sorted = sample.len();
+}
+
+/// Buffers `sort_by_priority` reuses from cell to cell.
+#[derive(Debug, Default)]
+struct SortScratch {
+    starts: Vec<u32>,
+    samples: Vec<Sample>,
+}
+
+/// Sort `sample` by (priority, arrival). The mapper's priorities are uniform random
+/// numbers, so one pass that places each sample by the top bits of its priority (as many
+/// buckets as samples, a stable counting sort) leaves it nearly sorted, and an insertion
+/// sort then finishes it with few moves. Any priorities give the same order, only slower.
+fn sort_by_priority(sample: &mut [Sample], scratch: &mut SortScratch) {
+    let n = sample.len();
+    if n < 2 {
+        return;
+    }
+    let bits = (usize::BITS - (n - 1).leading_zeros()).min(16);
+    let bucket = |s: &Sample| (s.priority >> (64 - bits)) as usize;
+    let starts = &mut scratch.starts;
+    starts.clear();
+    starts.resize((1 << bits) + 1, 0);
+    for s in sample.iter() {
+        starts[bucket(s) + 1] += 1;
+    }
+    for b in 1..starts.len() {
+        starts[b] += starts[b - 1];
+    }
+    let placed = &mut scratch.samples;
+    placed.clear();
+    placed.resize(n, sample[0]);
+    for s in sample.iter() {
+        let at = &mut starts[bucket(s)];
+        placed[*at as usize] = *s;
+        *at += 1;
+    }
+    let before = |a: &Sample, b: &Sample| (a.priority, a.arrival) < (b.priority, b.arrival);
+    for i in 1..n {
+        let s = placed[i];
+        let mut j = i;
+        while j > 0 && before(&s, &placed[j - 1]) {
+            placed[j] = placed[j - 1];
+            j -= 1;
+        }
+        placed[j] = s;
+    }
+    sample.copy_from_slice(placed);
 }
 
 /// Index of the last sample by (key, arrival).
@@ -638,7 +685,7 @@ mod tests {
     fn a_sample_taken_between_chunks_is_sorted_as_a_fresh_one() {
         // many small takes (the insertion of a few new movements) and a few large ones
         let n = 600;
-        let prio: Vec<u64> = (0..n as u64).map(|i| (i * 2_654_435_761) % 1009).collect();
+        let prio: Vec<u64> = (0..n as u64).map(|i| (i * 2_654_435_761) % 251).collect(); // ties
         let key: Vec<f64> = prio.iter().map(|&p| (p % 97) as f64).collect();
         let velocity: Vec<[f64; 2]> = (0..n).map(|i| [i as f64, 0.0]).collect();
         let (rows, time, slow) = (vec![0i64; n], vec![0.0; n], vec![false; n]);
@@ -680,6 +727,28 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn sorting_by_priority_orders_ties_by_arrival() {
+        let mut scratch = SortScratch::default();
+        for n in [0, 1, 5, 21, 64, 300] {
+            // arrivals descending along the sample, priorities with many ties
+            let sample: Vec<Sample> = (0..n as u64)
+                .map(|i| Sample {
+                    priority: (i * 7) % 5,
+                    key: 0.0,
+                    velocity: [i as f64, 0.0],
+                    time: 0.0,
+                    arrival: 1000 - i,
+                })
+                .collect();
+            let mut want = sample.clone();
+            want.sort_by_key(|s| (s.priority, s.arrival));
+            let mut got = sample;
+            sort_by_priority(&mut got, &mut scratch);
+            assert_eq!(got, want, "n = {n}");
         }
     }
 

@@ -118,10 +118,17 @@ impl cells::Movements for Fed<'_> {
     }
 }
 
+/// Longest `CellStore::points` kept between calls (1 MiB).
+const KEEP_POINTS: usize = 1 << 16;
+
 /// Per-cell bounded samples of a crowd-flow mapper (see `src/cells.rs`).
 #[pyclass(module = "crowdmap._core")]
 pub struct CellStore {
     inner: cells::CellStore,
+    /// `recluster`'s copy of the dirty cells' samples, kept from call to call while at
+    /// most `KEEP_POINTS` long (a new one would be fresh pages for the kernel to zero at
+    /// every small update).
+    points: Vec<[f64; 2]>,
 }
 
 #[pymethods]
@@ -141,6 +148,7 @@ impl CellStore {
         };
         Ok(CellStore {
             inner: cells::CellStore::new(cap, kind),
+            points: Vec::new(),
         })
     }
 
@@ -366,7 +374,9 @@ impl CellStore {
                  ({row0}, {col0})"
             )));
         }
-        let mut points: Vec<[f64; 2]> = Vec::with_capacity(self.inner.dirty_samples());
+        let mut points = std::mem::take(&mut self.points);
+        points.clear();
+        points.reserve(self.inner.dirty_samples());
         let dirty = self.inner.take_dirty(|s| points.push(s.velocity));
         let params = KMeansParams {
             max_k,
@@ -435,6 +445,9 @@ impl CellStore {
                     default_kappa
                 };
             }
+        }
+        if points.capacity() <= KEEP_POINTS {
+            self.points = points;
         }
         Ok(modes.iter().filter(|m| m.is_some()).count())
     }
