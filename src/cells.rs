@@ -195,47 +195,6 @@ pub struct Chunk<'a> {
     pub slow: &'a [bool],
 }
 
-/// A chunk of N movements as `CellStore::ingest_from` reads them: movement `j`'s cell,
-/// whether it is slow and its sampling key are read for every movement, its velocity and
-/// time only if it enters its cell's sample.
-pub trait Movements {
-    /// N.
-    fn len(&self) -> usize;
-    fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    /// (row, col) of movement `j`'s cell.
-    fn cell(&self, j: usize) -> (i64, i64);
-    /// Counted in its cell but not sampled.
-    fn slow(&self, j: usize) -> bool;
-    fn priority(&self, j: usize) -> u64;
-    /// The float key (read only by a store with `KeyKind::Float`).
-    fn key(&self, j: usize) -> f64;
-    /// Velocity (m/s) and time (s, NaN: unknown).
-    fn velocity_time(&self, j: usize) -> ([f64; 2], f64);
-}
-
-impl Movements for Chunk<'_> {
-    fn len(&self) -> usize {
-        self.rows.len()
-    }
-    fn cell(&self, j: usize) -> (i64, i64) {
-        (self.rows[j], self.cols[j])
-    }
-    fn slow(&self, j: usize) -> bool {
-        self.slow[j]
-    }
-    fn priority(&self, j: usize) -> u64 {
-        self.priority[j]
-    }
-    fn key(&self, j: usize) -> f64 {
-        self.key.map_or(0.0, |k| k[j])
-    }
-    fn velocity_time(&self, j: usize) -> ([f64; 2], f64) {
-        (self.velocity[j], self.time[j])
-    }
-}
-
 /// The dirty cells, in the order they were first fed.
 #[derive(Debug, Default, PartialEq)]
 pub struct DirtyCells {
@@ -343,15 +302,11 @@ impl CellStore {
     /// Add a chunk: every movement counts in its cell, the non-slow ones compete for the
     /// cell's sample and mark it dirty. New cells are dirty too.
     pub fn ingest(&mut self, chunk: &Chunk<'_>) {
-        self.ingest_from(chunk);
-    }
-
-    /// `ingest` of any `Movements`.
-    pub fn ingest_from(&mut self, chunk: &impl Movements) {
-        let n = chunk.len();
-        let slots: Vec<u32> = (0..n).map(|j| self.slot(chunk.cell(j)) as u32).collect();
+        let n = chunk.rows.len();
+        let slots: Vec<u32> = (0..n)
+            .map(|j| self.slot((chunk.rows[j], chunk.cols[j])) as u32)
+            .collect();
         let order = by_slot(&slots, self.cells.len());
-        let float = self.kind == KeyKind::Float;
         let mut at = 0;
         while at < n {
             // the movements of one cell, in the order fed
@@ -372,12 +327,12 @@ impl CellStore {
             }
             let offered = order[at..end]
                 .iter()
-                .filter(|&&j| !chunk.slow(j as usize))
+                .filter(|&&j| !chunk.slow[j as usize])
                 .count();
             reserve(&mut cell.sample, offered, self.cap);
             for &j in &order[at..end] {
                 let j = j as usize;
-                if chunk.slow(j) {
+                if chunk.slow[j] {
                     continue;
                 }
                 if !cell.dirty {
@@ -385,13 +340,13 @@ impl CellStore {
                     self.dirty.push(s);
                 }
                 let new = Sample {
-                    priority: chunk.priority(j),
-                    key: if float { chunk.key(j) } else { 0.0 },
-                    velocity: [0.0; 2],
-                    time: 0.0,
+                    priority: chunk.priority[j],
+                    key: chunk.key.map_or(0.0, |k| k[j]),
+                    velocity: chunk.velocity[j],
+                    time: chunk.time[j],
                     arrival: self.arrivals + j as u64,
                 };
-                offer(cell, new, self.cap, self.kind, || chunk.velocity_time(j));
+                offer(cell, new, self.cap, self.kind);
             }
             at = end;
         }
@@ -503,25 +458,16 @@ fn reserve(sample: &mut Vec<Sample>, more: usize, cap: usize) {
     }
 }
 
-/// Offer `new` (whose velocity and time `fill` gives, called only if it is kept) to
-/// `cell`'s bottom-`cap` sample: kept if the sample is not full or if it comes before the
-/// sample's last, which it then replaces.
-fn offer(
-    cell: &mut Cell,
-    mut new: Sample,
-    cap: usize,
-    kind: KeyKind,
-    fill: impl FnOnce() -> ([f64; 2], f64),
-) {
+/// Offer `new` to `cell`'s bottom-`cap` sample: kept if the sample is not full or if it
+/// comes before the sample's last, which it then replaces.
+fn offer(cell: &mut Cell, new: Sample, cap: usize, kind: KeyKind) {
     let sample = &mut cell.sample;
     if sample.len() < cap {
-        (new.velocity, new.time) = fill();
         sample.push(new);
         if sample.len() == cap {
             cell.last = last_of(sample, kind);
         }
     } else if kind.before(&new, &sample[cell.last]) {
-        (new.velocity, new.time) = fill();
         sample[cell.last] = new;
         cell.sorted = cell.sorted.min(cell.last);
         cell.last = last_of(sample, kind);

@@ -75,46 +75,38 @@ fn cell_index(v: f64, origin: f64, resolution: f64) -> i64 {
     }
 }
 
-/// The observations `CellStore.feed` keeps (those inside the map), as the store reads
-/// them: a velocity is computed only for a movement that enters its cell's sample.
-struct Fed<'a> {
-    /// [x, y, l, theta] of every observation fed.
-    observations: &'a [[f64; 4]],
-    /// Index in `observations` of each movement kept, its cell, whether it is slow.
-    which: Vec<u32>,
-    cells: Vec<(i64, i64)>,
+/// The columns of a chunk of movements, owned.
+struct OwnedChunk {
+    rows: Vec<i64>,
+    cols: Vec<i64>,
+    priority: Vec<u64>,
+    velocity: Vec<[f64; 2]>,
+    time: Vec<f64>,
     slow: Vec<bool>,
-    dt: f64,
-    /// splitmix64 of the mapper's seed.
-    salt: u64,
-    /// The mapper's index of the first observation.
-    first_index: u64,
-    time: Option<&'a [f64]>,
 }
 
-impl cells::Movements for Fed<'_> {
-    fn len(&self) -> usize {
-        self.which.len()
+impl OwnedChunk {
+    fn with_capacity(n: usize) -> Self {
+        OwnedChunk {
+            rows: Vec::with_capacity(n),
+            cols: Vec::with_capacity(n),
+            priority: Vec::with_capacity(n),
+            velocity: Vec::with_capacity(n),
+            time: Vec::with_capacity(n),
+            slow: Vec::with_capacity(n),
+        }
     }
-    fn cell(&self, j: usize) -> (i64, i64) {
-        self.cells[j]
-    }
-    fn slow(&self, j: usize) -> bool {
-        self.slow[j]
-    }
-    fn priority(&self, j: usize) -> u64 {
-        let index = self.first_index.wrapping_add(self.which[j] as u64);
-        splitmix64(index ^ self.salt)
-    }
-    fn key(&self, _: usize) -> f64 {
-        0.0
-    }
-    fn velocity_time(&self, j: usize) -> ([f64; 2], f64) {
-        let i = self.which[j] as usize;
-        let [_, _, l, theta] = self.observations[i];
-        let speed = l / self.dt;
-        let time = self.time.map_or(f64::NAN, |t| t[i]);
-        ([speed * theta.cos(), speed * theta.sin()], time)
+
+    fn as_chunk(&self) -> Chunk<'_> {
+        Chunk {
+            rows: &self.rows,
+            cols: &self.cols,
+            priority: &self.priority,
+            key: None,
+            velocity: &self.velocity,
+            time: &self.time,
+            slow: &self.slow,
+        }
     }
 }
 
@@ -251,19 +243,12 @@ impl CellStore {
             return Ok(None);
         }
         let time = time.as_ref().map(slice_of);
-        let mut fed = Fed {
-            observations: rows_of,
-            which: Vec::with_capacity(n),
-            cells: Vec::with_capacity(n),
-            slow: Vec::with_capacity(n),
-            dt,
-            salt: splitmix64(seed),
-            first_index,
-            time: time.as_deref(),
-        };
+        let salt = splitmix64(seed);
+        let mut chunk = OwnedChunk::with_capacity(n);
         let (mut slow_count, mut outside) = (0, 0);
-        for (i, &[x, y, l, _]) in rows_of.iter().enumerate() {
-            let slow = l / dt < min_speed;
+        for (i, &[x, y, l, theta]) in rows_of.iter().enumerate() {
+            let speed = l / dt;
+            let slow = speed < min_speed;
             slow_count += slow as usize;
             let (row, col) = (
                 cell_index(y, origin.1, resolution),
@@ -277,12 +262,18 @@ impl CellStore {
                     continue;
                 }
             }
-            fed.which.push(i as u32);
-            fed.cells.push((row, col));
-            fed.slow.push(slow);
+            chunk.rows.push(row);
+            chunk.cols.push(col);
+            let index = first_index.wrapping_add(i as u64);
+            chunk.priority.push(splitmix64(index ^ salt));
+            chunk
+                .velocity
+                .push([speed * theta.cos(), speed * theta.sin()]);
+            chunk.time.push(time.as_ref().map_or(f64::NAN, |t| t[i]));
+            chunk.slow.push(slow);
         }
         // Run with the GIL held, so no Python code can change the borrowed arrays meanwhile.
-        self.inner.ingest_from(&fed);
+        self.inner.ingest(&chunk.as_chunk());
         Ok(Some((slow_count, outside)))
     }
 
