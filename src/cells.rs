@@ -100,6 +100,9 @@ struct Cell {
     recounted: bool,
     /// Index of the sample's last by (key, arrival), once the sample is full.
     last: usize,
+    /// The sample's first `sorted` movements are in (key, arrival) order (those after
+    /// them came since the sample was last sorted).
+    sorted: usize,
 }
 
 /// Largest dense index, entries (4 bytes each), and its largest size per cell stored.
@@ -152,8 +155,8 @@ impl DenseIndex {
     }
 }
 
-/// A cell's sample is first allocated for this many movements (then doubles up to the
-/// cap).
+/// A cell's sample is first allocated for at least this many movements (then at least
+/// doubles, up to the cap).
 const FIRST_CAPACITY: usize = 16;
 
 /// How many movements ahead `CellStore::ingest` prefetches a cell's sample end.
@@ -218,6 +221,7 @@ pub struct CellStore {
     arrivals: u64,
     /// (row_min, col_min, row_max, col_max) of the cells, None while empty.
     bounds: Option<(i64, i64, i64, i64)>,
+    sort_scratch: SortScratch,
 }
 
 impl CellStore {
@@ -234,6 +238,7 @@ impl CellStore {
             recounted: Vec::new(),
             arrivals: 0,
             bounds: None,
+            sort_scratch: SortScratch::default(),
         }
     }
 
@@ -299,50 +304,51 @@ impl CellStore {
     pub fn ingest(&mut self, chunk: &Chunk<'_>) {
         let n = chunk.rows.len();
         let slots: Vec<u32> = (0..n)
-            .map(|i| self.slot((chunk.rows[i], chunk.cols[i])) as u32)
+            .map(|j| self.slot((chunk.rows[j], chunk.cols[j])) as u32)
             .collect();
-        // Visit the movements cell by cell (a stable counting sort by slot): the cells'
-        // memory is then walked in order instead of at random.
-        let mut start = vec![0u32; self.cells.len() + 1];
-        for &s in &slots {
-            start[s as usize + 1] += 1;
-        }
-        for s in 1..start.len() {
-            start[s] += start[s - 1];
-        }
-        let mut order = vec![0u32; n];
-        for (i, &s) in slots.iter().enumerate() {
-            order[start[s as usize] as usize] = i as u32;
-            start[s as usize] += 1;
-        }
-        for (j, &i) in order.iter().enumerate() {
-            // the sample ends of the cells a few movements ahead are cache misses: start them
-            if let Some(&ahead) = order.get(j + PREFETCH_AHEAD) {
+        let order = by_slot(&slots, self.cells.len());
+        let mut at = 0;
+        while at < n {
+            // the movements of one cell, in the order fed
+            let s = slots[order[at] as usize] as usize;
+            let mut end = at + 1;
+            while end < n && slots[order[end] as usize] as usize == s {
+                end += 1;
+            }
+            // the sample ends of the next cells are cache misses: start them
+            if let Some(&ahead) = order.get(end + PREFETCH_AHEAD) {
                 prefetch(&self.cells[slots[ahead as usize] as usize].sample);
             }
-            let i = i as usize;
-            let s = slots[i] as usize;
             let cell = &mut self.cells[s];
-            cell.count += 1;
+            cell.count += (end - at) as u64;
             if !cell.recounted {
                 cell.recounted = true;
                 self.recounted.push(s);
             }
-            if chunk.slow[i] {
-                continue;
+            let offered = order[at..end]
+                .iter()
+                .filter(|&&j| !chunk.slow[j as usize])
+                .count();
+            reserve(&mut cell.sample, offered, self.cap);
+            for &j in &order[at..end] {
+                let j = j as usize;
+                if chunk.slow[j] {
+                    continue;
+                }
+                if !cell.dirty {
+                    cell.dirty = true;
+                    self.dirty.push(s);
+                }
+                let new = Sample {
+                    priority: chunk.priority[j],
+                    key: chunk.key.map_or(0.0, |k| k[j]),
+                    velocity: chunk.velocity[j],
+                    time: chunk.time[j],
+                    arrival: self.arrivals + j as u64,
+                };
+                offer(cell, new, self.cap, self.kind);
             }
-            if !cell.dirty {
-                cell.dirty = true;
-                self.dirty.push(s);
-            }
-            let new = Sample {
-                priority: chunk.priority[i],
-                key: chunk.key.map_or(0.0, |k| k[i]),
-                velocity: chunk.velocity[i],
-                time: chunk.time[i],
-                arrival: self.arrivals + i as u64,
-            };
-            offer(cell, new, self.cap, self.kind);
+            at = end;
         }
         self.arrivals += n as u64;
     }
@@ -372,13 +378,7 @@ impl CellStore {
         for &s in &dirty {
             let cell = &mut self.cells[s];
             cell.dirty = false;
-            // (key, arrival) is a total order, so an unstable sort is deterministic
-            match kind {
-                KeyKind::Priority => cell
-                    .sample
-                    .sort_unstable_by_key(|s| (s.priority, s.arrival)),
-                KeyKind::Float => cell.sample.sort_unstable_by(|a, b| kind.cmp(a, b)),
-            }
+            sort_sample(cell, kind, &mut self.sort_scratch);
             cell.last = cell.sample.len().saturating_sub(1);
             cell.sample.iter().for_each(&mut emit);
             total += cell.sample.len();
@@ -418,23 +418,133 @@ impl CellStore {
     }
 }
 
+/// The movements of a chunk ordered by cell slot (`slots`, each below `cells`), those of
+/// one cell in the order fed: a stable counting sort, or for a chunk much smaller than
+/// the store a sort of (slot, index) pairs, which touches no per-cell array.
+fn by_slot(slots: &[u32], cells: usize) -> Vec<u32> {
+    let n = slots.len();
+    if n < cells / 8 {
+        let mut pairs: Vec<u64> = slots
+            .iter()
+            .enumerate()
+            .map(|(j, &s)| (s as u64) << 32 | j as u64)
+            .collect();
+        pairs.sort_unstable();
+        return pairs.into_iter().map(|p| p as u32).collect();
+    }
+    let mut start = vec![0u32; cells + 1];
+    for &s in slots {
+        start[s as usize + 1] += 1;
+    }
+    for s in 1..start.len() {
+        start[s] += start[s - 1];
+    }
+    let mut order = vec![0u32; n];
+    for (j, &s) in slots.iter().enumerate() {
+        order[start[s as usize] as usize] = j as u32;
+        start[s as usize] += 1;
+    }
+    order
+}
+
+/// Make room in `sample` for `more` movements (at most `cap` in all) with one
+/// allocation: at least double the room (from `FIRST_CAPACITY`), as `Vec` would, but
+/// never beyond `cap`.
+fn reserve(sample: &mut Vec<Sample>, more: usize, cap: usize) {
+    let need = (sample.len() + more).min(cap);
+    if need > sample.capacity() {
+        let room = need.max(2 * sample.capacity()).max(FIRST_CAPACITY).min(cap);
+        sample.reserve_exact(room - sample.len());
+    }
+}
+
 /// Offer `new` to `cell`'s bottom-`cap` sample: kept if the sample is not full or if it
 /// comes before the sample's last, which it then replaces.
 fn offer(cell: &mut Cell, new: Sample, cap: usize, kind: KeyKind) {
     let sample = &mut cell.sample;
     if sample.len() < cap {
-        if sample.capacity() == 0 {
-            // Vec would start at 4 and double: most of a busy cell's reallocations
-            sample.reserve_exact(FIRST_CAPACITY.min(cap));
-        }
         sample.push(new);
         if sample.len() == cap {
             cell.last = last_of(sample, kind);
         }
     } else if kind.before(&new, &sample[cell.last]) {
         sample[cell.last] = new;
+        cell.sorted = cell.sorted.min(cell.last);
         cell.last = last_of(sample, kind);
     }
+}
+
+/// At most this many movements added since a sample was last sorted are inserted into it
+/// one by one; more, and it is sorted anew.
+const INSERT_MAX: usize = 16;
+
+/// Sort `cell`'s sample by (key, arrival): a total order, so any sort gives the same
+/// order. A sample sorted before and fed a few movements since (a small update) has
+/// them inserted into its sorted part.
+fn sort_sample(cell: &mut Cell, kind: KeyKind, scratch: &mut SortScratch) {
+    let sample = &mut cell.sample;
+    let sorted = cell.sorted.min(sample.len());
+    if sample.len() - sorted <= INSERT_MAX {
+        for i in sorted..sample.len() {
+            let new = sample[i];
+            let at = sample[..i].partition_point(|s| kind.before(s, &new));
+            sample[at..=i].rotate_right(1);
+        }
+    } else {
+        match kind {
+            KeyKind::Priority => sort_by_priority(sample, scratch),
+            KeyKind::Float => sample.sort_unstable_by(|a, b| kind.cmp(a, b)),
+        }
+    }
+    cell.sorted = sample.len();
+}
+
+/// Buffers `sort_by_priority` reuses from cell to cell.
+#[derive(Debug, Default)]
+struct SortScratch {
+    starts: Vec<u32>,
+    samples: Vec<Sample>,
+}
+
+/// Sort `sample` by (priority, arrival). The mapper's priorities are uniform random
+/// numbers, so one pass that places each sample by the top bits of its priority (as many
+/// buckets as samples, a stable counting sort) leaves it nearly sorted, and an insertion
+/// sort then finishes it with few moves. Any priorities give the same order, only slower.
+fn sort_by_priority(sample: &mut [Sample], scratch: &mut SortScratch) {
+    let n = sample.len();
+    if n < 2 {
+        return;
+    }
+    let bits = (usize::BITS - (n - 1).leading_zeros()).min(16);
+    let bucket = |s: &Sample| (s.priority >> (64 - bits)) as usize;
+    let starts = &mut scratch.starts;
+    starts.clear();
+    starts.resize((1 << bits) + 1, 0);
+    for s in sample.iter() {
+        starts[bucket(s) + 1] += 1;
+    }
+    for b in 1..starts.len() {
+        starts[b] += starts[b - 1];
+    }
+    let placed = &mut scratch.samples;
+    placed.clear();
+    placed.resize(n, sample[0]);
+    for s in sample.iter() {
+        let at = &mut starts[bucket(s)];
+        placed[*at as usize] = *s;
+        *at += 1;
+    }
+    let before = |a: &Sample, b: &Sample| (a.priority, a.arrival) < (b.priority, b.arrival);
+    for i in 1..n {
+        let s = placed[i];
+        let mut j = i;
+        while j > 0 && before(&s, &placed[j - 1]) {
+            placed[j] = placed[j - 1];
+            j -= 1;
+        }
+        placed[j] = s;
+    }
+    sample.copy_from_slice(placed);
 }
 
 /// Index of the last sample by (key, arrival).
@@ -514,6 +624,77 @@ mod tests {
                 store.take_dirty(|s| got.push(s.velocity[0]));
                 assert_eq!(got, want, "{kind:?}, chunks of {step}");
             }
+        }
+    }
+
+    #[test]
+    fn a_sample_taken_between_chunks_is_sorted_as_a_fresh_one() {
+        // many small takes (the insertion of a few new movements) and a few large ones
+        let n = 600;
+        let prio: Vec<u64> = (0..n as u64).map(|i| (i * 2_654_435_761) % 251).collect(); // ties
+        let key: Vec<f64> = prio.iter().map(|&p| (p % 97) as f64).collect();
+        let velocity: Vec<[f64; 2]> = (0..n).map(|i| [i as f64, 0.0]).collect();
+        let (rows, time, slow) = (vec![0i64; n], vec![0.0; n], vec![false; n]);
+        for kind in [KeyKind::Priority, KeyKind::Float] {
+            for cap in [7, 40] {
+                let mut store = CellStore::new(cap, kind);
+                let mut fresh_order = Vec::new();
+                let mut start = 0;
+                for (step, size) in [1, 2, 1, 30, 3, 1, 100, 5].iter().cycle().enumerate() {
+                    let end = (start + size).min(n);
+                    store.ingest(&chunk_of(
+                        &rows[start..end],
+                        &prio[start..end],
+                        (kind == KeyKind::Float).then_some(&key[start..end]),
+                        &velocity[start..end],
+                        &time[start..end],
+                        &slow[start..end],
+                    ));
+                    start = end;
+                    let mut got = Vec::new();
+                    store.take_dirty(|s| got.push(s.velocity[0] as usize));
+                    // the reference: a stable sort of everything fed so far, its `cap` first
+                    fresh_order.clear();
+                    fresh_order.extend(0..end);
+                    fresh_order.sort_by(|&a, &b| {
+                        let sample = |i: usize| Sample {
+                            priority: prio[i],
+                            key: key[i],
+                            velocity: velocity[i],
+                            time: 0.0,
+                            arrival: i as u64,
+                        };
+                        kind.cmp(&sample(a), &sample(b))
+                    });
+                    fresh_order.truncate(cap);
+                    assert_eq!(got, fresh_order, "{kind:?}, cap {cap}, step {step}");
+                    if end == n {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sorting_by_priority_orders_ties_by_arrival() {
+        let mut scratch = SortScratch::default();
+        for n in [0, 1, 5, 21, 64, 300] {
+            // arrivals descending along the sample, priorities with many ties
+            let sample: Vec<Sample> = (0..n as u64)
+                .map(|i| Sample {
+                    priority: (i * 7) % 5,
+                    key: 0.0,
+                    velocity: [i as f64, 0.0],
+                    time: 0.0,
+                    arrival: 1000 - i,
+                })
+                .collect();
+            let mut want = sample.clone();
+            want.sort_by_key(|s| (s.priority, s.arrival));
+            let mut got = sample;
+            sort_by_priority(&mut got, &mut scratch);
+            assert_eq!(got, want, "n = {n}");
         }
     }
 

@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 
 use crate::cells::{self, Chunk, KeyKind};
-use crate::kmeans::{cluster_cell, KMeansParams};
+use crate::kmeans::{cluster_cell_with, KMeansParams, Scratch};
 use crate::modes::{cell_modes, kappa_from_resultant, CellModes, Clustering, ModeOptions};
 
 type DirtyOut<'py> = (
@@ -56,10 +56,71 @@ fn cell_seed(seed: u64, (row, col): (i64, i64)) -> u64 {
     splitmix64(splitmix64(row as u64 ^ splitmix64(seed)) ^ col as u64)
 }
 
+/// `crowdmap.grid.cell_indices` of one coordinate: floor((v - origin) / resolution +
+/// 1e-9) cast as numpy casts a float to int64 (a value outside its range, which no
+/// grid reaches, becomes its minimum).
+fn cell_index(v: f64, origin: f64, resolution: f64) -> i64 {
+    const BOUNDARY_EPS: f64 = 1e-9; // crowdmap.grid._BOUNDARY_EPS
+    let f = (v - origin) / resolution + BOUNDARY_EPS;
+    if !(i64::MIN as f64..-(i64::MIN as f64)).contains(&f) {
+        return i64::MIN;
+    }
+    // floor without libm's (x86_64's baseline has no rounding instruction): truncated
+    // toward zero, one less where that rounded a negative value up
+    let t = f as i64;
+    if (t as f64) > f {
+        t - 1
+    } else {
+        t
+    }
+}
+
+/// The columns of a chunk of movements, owned.
+struct OwnedChunk {
+    rows: Vec<i64>,
+    cols: Vec<i64>,
+    priority: Vec<u64>,
+    velocity: Vec<[f64; 2]>,
+    time: Vec<f64>,
+    slow: Vec<bool>,
+}
+
+impl OwnedChunk {
+    fn with_capacity(n: usize) -> Self {
+        OwnedChunk {
+            rows: Vec::with_capacity(n),
+            cols: Vec::with_capacity(n),
+            priority: Vec::with_capacity(n),
+            velocity: Vec::with_capacity(n),
+            time: Vec::with_capacity(n),
+            slow: Vec::with_capacity(n),
+        }
+    }
+
+    fn as_chunk(&self) -> Chunk<'_> {
+        Chunk {
+            rows: &self.rows,
+            cols: &self.cols,
+            priority: &self.priority,
+            key: None,
+            velocity: &self.velocity,
+            time: &self.time,
+            slow: &self.slow,
+        }
+    }
+}
+
+/// Longest `CellStore::points` kept between calls (1 MiB).
+const KEEP_POINTS: usize = 1 << 16;
+
 /// Per-cell bounded samples of a crowd-flow mapper (see `src/cells.rs`).
 #[pyclass(module = "crowdmap._core")]
 pub struct CellStore {
     inner: cells::CellStore,
+    /// `recluster`'s copy of the dirty cells' samples, kept from call to call while at
+    /// most `KEEP_POINTS` long (a new one would be fresh pages for the kernel to zero at
+    /// every small update).
+    points: Vec<[f64; 2]>,
 }
 
 #[pymethods]
@@ -79,6 +140,7 @@ impl CellStore {
         };
         Ok(CellStore {
             inner: cells::CellStore::new(cap, kind),
+            points: Vec::new(),
         })
     }
 
@@ -132,6 +194,87 @@ impl CellStore {
         // Run with the GIL held, so no Python code can change the borrowed arrays meanwhile.
         self.inner.ingest(&chunk);
         Ok(())
+    }
+
+    /// Feed N observations [x, y, l, theta] with everything `CrowdMapper.partial_fit` does
+    /// to them in numpy, in one pass (see `_core.pyi`). Returns None, having fed nothing,
+    /// if an observation is not finite or has l < 0; else (slow, outside) counts.
+    #[pyo3(signature = (
+        observations, dt, min_speed, seed, first_index, origin, resolution, extent=None,
+        time=None,
+    ))]
+    #[allow(clippy::too_many_arguments)] // the mapper's settings, one by one
+    fn feed(
+        &mut self,
+        observations: PyReadonlyArray2<'_, f64>,
+        dt: f64,
+        min_speed: f64,
+        seed: u64,
+        first_index: u64,
+        origin: (f64, f64),
+        resolution: f64,
+        extent: Option<(i64, i64, f64, f64, f64, f64)>,
+        time: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Option<(usize, usize)>> {
+        if self.inner.key_kind() != KeyKind::Priority {
+            return Err(PyValueError::new_err(
+                "feed: a store with float keys is fed its keys with ingest",
+            ));
+        }
+        let obs = observations.as_array();
+        let n = obs.nrows();
+        if obs.ncols() != 4
+            || n > u32::MAX as usize
+            || time.as_ref().is_some_and(|t| t.len().ok() != Some(n))
+        {
+            return Err(PyValueError::new_err(
+                "observations, time: expected shapes (N, 4) and (N,), N < 2^32",
+            ));
+        }
+        let flat: std::borrow::Cow<'_, [f64]> = match obs.as_slice() {
+            Some(flat) => flat.into(),
+            None => obs.iter().copied().collect::<Vec<f64>>().into(),
+        };
+        let rows_of: &[[f64; 4]] = flat.as_chunks().0;
+        if rows_of
+            .iter()
+            .any(|o| !o.iter().all(|v| v.is_finite()) || o[2] < 0.0)
+        {
+            return Ok(None);
+        }
+        let time = time.as_ref().map(slice_of);
+        let salt = splitmix64(seed);
+        let mut chunk = OwnedChunk::with_capacity(n);
+        let (mut slow_count, mut outside) = (0, 0);
+        for (i, &[x, y, l, theta]) in rows_of.iter().enumerate() {
+            let speed = l / dt;
+            let slow = speed < min_speed;
+            slow_count += slow as usize;
+            let (row, col) = (
+                cell_index(y, origin.1, resolution),
+                cell_index(x, origin.0, resolution),
+            );
+            if let Some((n_rows, n_cols, x_min, y_min, x_max, y_max)) = extent {
+                let on_grid = (0..n_rows).contains(&row) && (0..n_cols).contains(&col);
+                let within = x >= x_min && x < x_max && y >= y_min && y < y_max;
+                if !(on_grid && within) {
+                    outside += 1;
+                    continue;
+                }
+            }
+            chunk.rows.push(row);
+            chunk.cols.push(col);
+            let index = first_index.wrapping_add(i as u64);
+            chunk.priority.push(splitmix64(index ^ salt));
+            chunk
+                .velocity
+                .push([speed * theta.cos(), speed * theta.sin()]);
+            chunk.time.push(time.as_ref().map_or(f64::NAN, |t| t[i]));
+            chunk.slow.push(slow);
+        }
+        // Run with the GIL held, so no Python code can change the borrowed arrays meanwhile.
+        self.inner.ingest(&chunk.as_chunk());
+        Ok(Some((slow_count, outside)))
     }
 
     /// Mark every cell dirty.
@@ -222,7 +365,9 @@ impl CellStore {
                  ({row0}, {col0})"
             )));
         }
-        let mut points: Vec<[f64; 2]> = Vec::with_capacity(self.inner.dirty_samples());
+        let mut points = std::mem::take(&mut self.points);
+        points.clear();
+        points.reserve(self.inner.dirty_samples());
         let dirty = self.inner.take_dirty(|s| points.push(s.velocity));
         let params = KMeansParams {
             max_k,
@@ -240,12 +385,13 @@ impl CellStore {
         // another Python thread touching the mapper meanwhile should wait, not fail
         let modes: Vec<Option<CellModes>> = (0..dirty.cells.len())
             .into_par_iter()
-            .map(|c| {
+            .map_init(Scratch::default, |scratch, c| {
                 let own = &points[offsets[c]..offsets[c + 1]];
                 if own.len() < min_observations.max(1) {
                     return None;
                 }
-                let cl = cluster_cell(own, params, elbow, cell_seed(seed, dirty.cells[c]));
+                let cell_seed = cell_seed(seed, dirty.cells[c]);
+                let cl = cluster_cell_with(own, params, elbow, cell_seed, scratch);
                 let at = (cl.k - 1) * max_k..cl.k * max_k;
                 let chosen = Clustering {
                     centers: &cl.centers[at.clone()],
@@ -291,6 +437,9 @@ impl CellStore {
                 };
             }
         }
+        if points.capacity() <= KEEP_POINTS {
+            self.points = points;
+        }
         Ok(modes.iter().filter(|m| m.is_some()).count())
     }
 
@@ -312,5 +461,42 @@ impl CellStore {
     #[getter]
     fn bounds(&self) -> Option<(i64, i64, i64, i64)> {
         self.inner.bounds()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cell_index;
+
+    #[test]
+    fn cell_index_is_numpy_floor_then_cast() {
+        let values = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.5,
+            2.999_999_999_9,
+            -1e-12,
+            1e15 + 0.5,
+            -4.5e15,
+            9.3e18,
+            -9.3e18,
+            1e300,
+            -1e300,
+        ];
+        for v in values {
+            for (origin, resolution) in [(0.0, 1.0), (-0.25, 0.5), (3.0, 0.7)] {
+                let f = ((v - origin) / resolution + 1e-9f64).floor();
+                let numpy = if (i64::MIN as f64..-(i64::MIN as f64)).contains(&f) {
+                    f as i64
+                } else {
+                    i64::MIN
+                };
+                assert_eq!(cell_index(v, origin, resolution), numpy, "{v}");
+            }
+        }
     }
 }
