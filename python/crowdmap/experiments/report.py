@@ -46,7 +46,9 @@ def write_report(
     by_kind: dict[str, list[StoredEpisode]] = defaultdict(list)
     for e in ok:
         by_kind[e.kind].append(e)
-    cpu = sum(e.wall_time for e in eps)
+    # each episode's wall time on its single-threaded worker: CPU time on an idle
+    # machine, more when other work shares the cores
+    worker = sum(e.wall_time for e in eps)
     title = "# crowdmap reproduction report"
     if quick:
         title += " (quick run: few seeds and short episodes, not the paper's evaluation)"
@@ -55,7 +57,7 @@ def write_report(
         "",
         f"Configuration `{config.hash}` (crowdmap {config.as_dict()['crowdmap_version']}); "
         f"results file `{store.path.name}`: {len(ok)} episodes ok, {len(errors)} failed, "
-        f"{cpu / 60:.1f} CPU-minutes of episodes. Regenerate with the same `crowdmap "
+        f"{worker / 60:.1f} worker-minutes of episodes. Regenerate with the same `crowdmap "
         "reproduce` command (finished episodes are reused).",
         "",
     ]
