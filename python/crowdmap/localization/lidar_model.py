@@ -97,7 +97,7 @@ class LikelihoodFieldModel:
         favours the majority; the error threshold bounds it.
     beam_skip_distance
         A beam end agrees with the map when its cell is closer than this (m, > 0) to an
-        obstacle (nav2's default 0.5 m). Beam ends off the grid never agree.
+        obstacle's surface (nav2's default 0.5 m). Beam ends off the grid never agree.
     beam_skip_threshold
         In [0, 1]: a beam is kept when at least this fraction of the particles agree on it
         (nav2's default 0.3), counted unweighted as nav2 does.
