@@ -5,10 +5,12 @@ Run from the repository root::
     python benchmarks/amcl_fountain.py [--seeds 100 116] [--bare]
 
 AMCL + A* (shortest) in the fountain, the navigation experiment's runs on crowd seeds
-100 to 115 (not the reported 0-49), leaving out task 3, whose path keeps away from the
-fountain: tasks 0-2 pass it within about 1.5 m, where the rest of the map is beyond the
-lidar's 10 m or hidden by the crowd. Next to a round obstacle a scan fixes the distance to
-it and the heading relative to it, but not where around it the robot is, so any bias of
+100 to 115 (not the reported 0-49) of tasks 0-2, whose paths pass close to the fountain,
+where the rest of the map is beyond the lidar's 10 m or hidden by the crowd (task 3, the
+one task that never ended off goal in the reported runs with the lidar model's earlier
+distances to filled obstacles, is left out). Next to a round obstacle a scan fixes the
+distance to it and the heading relative to it, but not where around it the robot is, so
+any bias of
 the filter shows as a drift along the fountain. Per run: how it ended, AMCL's largest and
 final position error, dead reckoning's final error on the same odometry, and the angle
 about the fountain by which the estimate was ahead of the truth (in the direction the
