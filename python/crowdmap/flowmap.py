@@ -315,6 +315,15 @@ class FlowMap:
         n: NDArray[np.int64] = np.sum(~np.isnan(self.mode_angle), axis=2).astype(np.int64)
         return n
 
+    @property
+    def watched(self) -> NDArray[np.bool_]:
+        """Cells someone watched, shape (rows, cols): coverage > 0 or people counted
+        there (where coverage is unknown, NaN, people counted)."""
+        seen: NDArray[np.bool_] = (self.cell_count > 0) | (
+            np.nan_to_num(_filled(self.coverage)) > 0
+        )
+        return seen
+
     def modes_at(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Mode directions and weights of the cells containing world points.
 

@@ -468,16 +468,12 @@ def replay_localize_command(
 
 
 def watched_share(flow_map: FlowMap, xy: np.ndarray) -> float:
-    """Share of the points `xy` (N, 2), m, in cells `flow_map` watched (coverage > 0 or
-    people counted; with unknown coverage, people counted), as the flow model counts
-    them; NaN for no points."""
+    """Share of the points `xy` (N, 2), m, in cells `flow_map` watched
+    (`FlowMap.watched`); NaN for no points."""
     if not len(xy):
         return float("nan")
     rows, cols, inside = flow_map.grid.cell_of(xy)
-    seen = flow_map.cell_count > 0
-    if flow_map.coverage is not None:
-        seen |= np.nan_to_num(flow_map.coverage) > 0
-    return float(np.mean(inside & seen[rows, cols]))
+    return float(np.mean(inside & flow_map.watched[rows, cols]))
 
 
 def _trajectory_csv(result: ReplayResult) -> str:

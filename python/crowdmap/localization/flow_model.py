@@ -224,12 +224,11 @@ class FlowMatchingModel:
         known = np.isfinite(t)
         timed = known & (t > 0)
         a = self.presence_prior
+        watched = fm.watched
         if np.any(known):
-            watched = timed | (n > 0)
             lam = float(np.sum(n[timed]) / np.sum(t[timed])) if np.any(timed) else 0.0
             expected = np.where(timed, lam * np.where(timed, t, 0.0), n)
         else:
-            watched = n > 0
             expected = np.full(n.shape, float(np.mean(n[watched])) if np.any(watched) else 0.0)
         self._rho = np.where(watched, (n + a) / (expected + a), np.nan)
         self._presence = np.ascontiguousarray(
