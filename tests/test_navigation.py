@@ -13,6 +13,7 @@ from crowdmap.errors import InputError
 from crowdmap.experiments.navigation import (
     LostRobot,
     NavigationConfig,
+    NavigationStep,
     _LostState,
     position_std,
     run_experiment,
@@ -24,6 +25,7 @@ from crowdmap.experiments.navigation import (
 from crowdmap.flowmap import FlowMap
 from crowdmap.grid import Grid
 from crowdmap.localization.localizer import FilterConfig
+from crowdmap.observations import robot_to_world_observations
 from crowdmap.sim.scene import parse_scene
 
 EMPTY = """
@@ -138,6 +140,21 @@ def test_a_localizer_reporting_nan_ends_the_run(monkeypatch: pytest.MonkeyPatch)
     run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, FAST)
     assert run.reason == "localizer failed" and not run.success and run.time == 0.0
     assert summarize([run.record()])["crowd/astar-shortest"]["localizer_failed"] == 1
+
+
+def test_each_step_shows_the_movements_the_localizer_was_given() -> None:
+    scene = parse_scene(EMPTY, "empty.yaml")
+    steps: list[NavigationStep] = []
+    run_navigation(
+        scene, _blank_map(scene.bounds), "ground-truth", "astar-shortest", 0, 1, FAST, steps.append
+    )
+    assert steps and all(s.movements.ndim == 2 and s.movements.shape[1] == 4 for s in steps)
+    seen = [robot_to_world_observations(s.movements, s.truth) for s in steps if len(s.movements)]
+    assert seen, "the robot passes within tracker range of the walker"
+    world = np.concatenate(seen)
+    # the one walker loops along y = 8.5 at 0.5 m/s (tracker noise 0.05 m per axis)
+    assert np.all(np.abs(world[:, 1] - 8.5) < 0.5)
+    assert abs(float(np.median(world[:, 2])) - 0.5) < 0.1
 
 
 def test_unreachable_goal_fails_cleanly() -> None:

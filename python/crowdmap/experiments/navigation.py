@@ -292,6 +292,9 @@ class NavigationStep:
         The path the robot follows, world frame, m.
     odometry : (3,)
         The wheel odometry's pose, in its own frame (dead reckoning, for comparison).
+    movements : (K, 4)
+        The crowd movements the localizer was given at this step: [x, y, l, theta] in
+        the robot frame now (see `crowdmap.experiments.drive.CrowdStream`).
     """
 
     time: float
@@ -301,6 +304,7 @@ class NavigationStep:
     particles: NDArray[np.float64] | None
     path: NDArray[np.float64]
     odometry: NDArray[np.float64]
+    movements: NDArray[np.float64]
 
 
 def scene_costmap(
@@ -318,10 +322,15 @@ def scene_costmap(
 
 
 def task_route(
-    scene: Scene, config: NavigationConfig | None = None, spacing: float = 1.0
+    scene: Scene,
+    config: NavigationConfig | None = None,
+    spacing: float = 1.0,
+    planner: str = "astar-shortest",
+    flow_map: FlowMap | None = None,
 ) -> tuple[tuple[float, float], ...]:
-    """A loop through every task of the scene: the shortest path (A* on the static
-    costmap) from each task's start to its goal and on to the next task's start.
+    """A loop through every task of the scene: the path `planner` plans (by default the
+    shortest, A* on the static costmap) from each task's start to its goal and on to the
+    next task's start.
 
     The navigation experiment's mapping run drives it, so the robot maps the places it
     will be sent to: a crowd localizer has nothing to match where the map is empty (the
@@ -335,6 +344,8 @@ def task_route(
         Planning grid and inflation.
     spacing
         Distance between kept waypoints, m.
+    planner
+        One of `PLANNERS`, on the costmap of `flow_map` (None: the static costmap only).
 
     Returns
     -------
@@ -345,11 +356,11 @@ def task_route(
     tasks = scene.robot.tasks
     if not tasks:
         raise InputError(f"scene {scene.name!r} has no robot tasks (robot.tasks) to map")
-    planner = make_planner("astar-shortest", scene_costmap(scene, None, cfg), snap=True)
+    plnr = make_planner(planner, scene_costmap(scene, flow_map, cfg), snap=True)
     stops = [p for t in tasks for p in (t.start[:2], t.goal)]
     points: list[NDArray[np.float64]] = []
     for a, b in zip(stops, stops[1:] + stops[:1], strict=True):
-        leg = planner.plan(a, b)
+        leg = plnr.plan(a, b)
         if not leg.found:
             raise InputError(f"scene {scene.name!r}: no path from {list(a)} to {list(b)}")
         points.append(leg.xy[:-1])
@@ -493,6 +504,7 @@ def run_navigation(
                     cloud,
                     follower.path,
                     obs.odometry,
+                    crowd,
                 )
             )
         if truth.collisions:
