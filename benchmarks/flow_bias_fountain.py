@@ -9,8 +9,8 @@ by default, not the reported 0-49; tasks 0-2, whose paths go round the fountain)
 every step where it is in the ring (6.5 to 11.5 m from the fountain's centre), the flow
 model scores the movements it was given there for poses moved radially from the true pose
 by -1 to 1 m (heading kept; negative is towards the fountain). Summed over the steps, the
-log-likelihood of an unbiased model peaks at 0. A peak inside 0 is the pull that, with a
-flow that looks alike all round the ring, makes CrowdLocalizer's estimate run ahead.
+log-likelihood of an unbiased model peaks at 0; a peak at a negative offset pulls
+CrowdLocalizer's estimate towards the fountain.
 
 The profile is printed for four maps built in the same mapping run (seed
 ``--mapping-seed``, the navigation experiment's settings):
@@ -20,7 +20,8 @@ The profile is printed for four maps built in the same mapping run (seed
 - ``bird's-eye``: every pedestrian's movements in that run (the ground truth map);
 - ``unoccluded``: the same route and tracker, but people and walls hide nobody;
 - ``ring route``: the robot first drives the tasks' A* (social) paths, planned on the
-  ``robot`` map, then the shortest paths, for the same duration.
+  ``robot`` map, then the shortest paths; in the mapping run's duration (600 s at
+  0.6 m/s) it drives almost only the A* (social) paths, which take about 376 m.
 """
 
 from __future__ import annotations
