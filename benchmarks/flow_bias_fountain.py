@@ -4,6 +4,7 @@ Run from the repository root::
 
     python benchmarks/flow_bias_fountain.py [--seeds 100 107] [--mapping-seed 1100]
     python benchmarks/flow_bias_fountain.py --navigate   # also about 1 h of navigation
+    python benchmarks/flow_bias_fountain.py --plot docs/figures/fountain_flow_bias.png
 
 The robot drives true-pose runs with A* (social) in the fountain (crowd seeds 100 to 106
 by default, not the reported 0-49; tasks 0-2, whose paths go round the fountain). At
@@ -36,9 +37,11 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from amcl_fountain import ahead_angle
+from crowdmap._files import save_figure
 from crowdmap.experiments.mapping import MappingConfig, MappingResult, run_mapping
 from crowdmap.experiments.navigation import (
     NavigationConfig,
@@ -50,6 +53,7 @@ from crowdmap.experiments.navigation import (
 from crowdmap.flowmap import FlowMap
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.sim.scene import Scene, load_scene
+from matplotlib.figure import Figure
 
 CENTRE = np.array([25.0, 25.0])  # the fountain's centre in the built-in scene
 BANDS = ((6.5, 11.5), (11.0, 14.5))  # the ring (radius 9 m, 4 m wide) and its outer edge, m
@@ -129,6 +133,24 @@ def navigate(scene: Scene, flow_map: FlowMap, cfg: NavigationConfig) -> tuple[in
     return goals, len(leads), float(np.mean(leads))
 
 
+def plot(profiles: dict[tuple[float, float], dict[str, np.ndarray]], path: Path) -> None:
+    """One panel per band: each map's summed log-likelihood against the radial offset."""
+    fig = Figure(figsize=(11, 4.2))
+    axes = fig.subplots(1, len(profiles))
+    for ax, (band, by_map) in zip(axes, profiles.items(), strict=True):
+        for name, total in by_map.items():
+            style = "-" if name in ("robot", "bird's-eye") else "--"
+            ax.plot(OFFSETS, total, style, marker="o", markersize=3, label=name)
+        ax.axvline(0.0, color="grey", linewidth=0.8)
+        ax.set_title(f"true pose {band[0]:g}-{band[1]:g} m from the fountain's centre")
+        ax.set_xlabel("radial offset of the scored pose, m (negative: towards the fountain)")
+        ax.set_ylabel("log-likelihood minus that at the true pose")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    print(f"wrote {path}")
+
+
 def main() -> None:
     """Print each map's profiles and the offset each run's steps prefer, then (with
     ``--navigate``) each map's navigation."""
@@ -136,6 +158,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs=2, default=(100, 107), metavar=("FROM", "TO"))
     parser.add_argument("--mapping-seed", type=int, default=1100)
     parser.add_argument("--navigate", action="store_true", help="also run the navigation")
+    parser.add_argument("--plot", type=Path, metavar="PNG", help="draw the profiles there")
     args = parser.parse_args()
     cfg = NavigationConfig()
     scene = load_scene("fountain")
@@ -145,7 +168,9 @@ def main() -> None:
         for seed in range(*args.seeds)
         if seed % len(scene.robot.tasks) != 3
     ]
+    profiles: dict[tuple[float, float], dict[str, np.ndarray]] = {}
     for band in BANDS:
+        profiles[band] = {}
         steps = sum(
             1 for r in runs for t, _ in r if band[0] <= np.hypot(*(t[:2] - CENTRE)) <= band[1]
         )
@@ -155,13 +180,15 @@ def main() -> None:
         print("map                 " + " ".join(f"{d:+6.1f}" for d in OFFSETS) + "  peak  per run")
         for name, flow_map in built.items():
             rows = np.array([profile(flow_map, r, band) for r in runs])
-            total = rows.sum(axis=0)
+            total = profiles[band][name] = rows.sum(axis=0)
             best = " ".join(f"{OFFSETS[np.argmax(r)]:+.1f}" for r in rows)
             print(
                 f"{name:19s} "
                 + " ".join(f"{v:6.1f}" for v in total)
                 + f"  {OFFSETS[np.argmax(total)]:+.1f}  {best}"
             )
+    if args.plot is not None:
+        plot(profiles, args.plot)
     if args.navigate:
         print("CrowdLocalizer + A* (social), seeds 100-115, tasks 0-2")
         for name, flow_map in built.items():
