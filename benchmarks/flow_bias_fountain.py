@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python benchmarks/flow_bias_fountain.py [--seeds 100 107] [--mapping-seed 1100]
-    python benchmarks/flow_bias_fountain.py --navigate   # also about 1 h of navigation
+    python benchmarks/flow_bias_fountain.py --navigate   # 84 navigation runs more
     python benchmarks/flow_bias_fountain.py --plot docs/figures/fountain_flow_bias.png
 
 The robot drives true-pose runs with A* (social) in the fountain (crowd seeds 100 to 106
