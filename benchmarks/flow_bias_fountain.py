@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python benchmarks/flow_bias_fountain.py [--seeds 100 107] [--mapping-seed 1100]
-    python benchmarks/flow_bias_fountain.py --navigate   # 84 navigation runs more
+    python benchmarks/flow_bias_fountain.py --navigate   # 336 navigation runs more
     python benchmarks/flow_bias_fountain.py --plot docs/figures/fountain_flow_bias.png
 
 The robot drives true-pose runs with A* (social) in the fountain (crowd seeds 100 to 106
@@ -28,7 +28,7 @@ The profiles are printed for these maps, all from mapping runs of seed
   round and round at 0.6 m/s; in 600 s it drives almost only the A* (social) paths.
 
 ``--navigate`` then runs CrowdLocalizer + A* (social) with each map on crowd seeds 100 to
-115 (tasks 0-2, 12 runs) and prints the goals reached and the mean angle about the
+163 (tasks 0-2, 48 runs) and prints the goals reached and the mean angle about the
 fountain by which the estimate was ahead of the truth (in the direction of travel) at
 its largest error.
 """
@@ -119,10 +119,10 @@ def profile(
 
 
 def navigate(scene: Scene, flow_map: FlowMap, cfg: NavigationConfig) -> tuple[int, int, float]:
-    """CrowdLocalizer + A* (social) on crowd seeds 100-115, tasks 0-2: (goals, runs, mean
+    """CrowdLocalizer + A* (social) on crowd seeds 100-163, tasks 0-2: (goals, runs, mean
     lead about the fountain at the largest error, rad)."""
     goals, leads = 0, []
-    for seed in range(100, 116):
+    for seed in range(100, 164):
         task = seed % len(scene.robot.tasks)
         if task == 3:
             continue
@@ -190,7 +190,7 @@ def main() -> None:
     if args.plot is not None:
         plot(profiles, args.plot)
     if args.navigate:
-        print("CrowdLocalizer + A* (social), seeds 100-115, tasks 0-2")
+        print("CrowdLocalizer + A* (social), seeds 100-163, tasks 0-2")
         for name, flow_map in built.items():
             goals, n, lead = navigate(scene, flow_map, cfg)
             print(
