@@ -62,7 +62,8 @@ OFFSETS = np.linspace(-1.0, 1.0, 11)  # radial offsets of the scored poses, m
 
 def maps(scene: Scene, seed: int, cfg: NavigationConfig) -> dict[str, FlowMap]:
     """The maps of the module docstring."""
-    base = navigation_mapping_config(scene, cfg)
+    shortest = replace(cfg, mapping_planners=("astar-shortest",))
+    base = navigation_mapping_config(scene, seed, shortest)
     first: MappingResult = run_mapping(scene, seed, base)
     sensors = replace(base.episode.sensors, occlude_people=False, occlude_static=False)
     unoccluded = replace(base, episode=replace(base.episode, sensors=sensors))

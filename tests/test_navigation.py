@@ -309,8 +309,9 @@ def test_a_broken_covariance_ends_the_run(monkeypatch: pytest.MonkeyPatch) -> No
 
 def test_the_navigation_map_is_built_along_the_tasks() -> None:
     """The mapping route passes the task's start and goal, goes round the box rather than
-    through it, and keeps its waypoints about 1 m apart."""
-    from crowdmap.experiments.navigation import navigation_mapping_config
+    through it, and keeps its waypoints about 1 m apart; by default it drives the social
+    loop (planned on a first map) and then the shortest one."""
+    from crowdmap.experiments.navigation import navigation_mapping_config, navigation_route
 
     scene = parse_scene(EMPTY, "empty-test")
     route = np.asarray(task_route(scene))
@@ -320,7 +321,17 @@ def test_the_navigation_map_is_built_along_the_tasks() -> None:
     assert np.linalg.norm(route - [10.0, 5.0], axis=1).min() > 1.5 + scene.robot.radius
     gaps = np.linalg.norm(np.diff(route, axis=0), axis=1)
     assert 0.9 < np.median(gaps) < 1.5 and gaps.max() < 2.0
-    assert navigation_mapping_config(scene, FAST).route == task_route(scene, FAST)
+    shortest_only = replace(FAST, mapping_planners=("astar-shortest",))
+    assert navigation_mapping_config(scene, 1, shortest_only).route == task_route(scene, FAST)
+    both = replace(FAST, mapping_duration=30.0)
+    loop = task_route(scene, both)
+    route = navigation_route(scene, 1, both)
+    assert route[-len(loop) :] == loop
+    social = np.asarray(route[: -len(loop)])
+    for point in (task.start[:2], task.goal):
+        assert np.linalg.norm(social - point, axis=1).min() < 1.0
+    with pytest.raises(InputError, match="mapping_planners"):
+        NavigationConfig(mapping_planners=("dijkstra",))
     no_tasks = parse_scene(
         EMPTY.replace("  tasks:\n    - {start: [2, 5, 0], goal: [17, 5]}\n", ""), "no-tasks"
     )

@@ -208,7 +208,15 @@ def navigation_command(
     planners: Annotated[
         str, typer.Option("--planners", help=f"Comma-separated: {', '.join(PLANNERS)}.")
     ] = ",".join(PLANNERS),
-    mapping_duration: MappingDurationOpt = MAPPING_DURATION,
+    mapping_duration: Annotated[
+        float,
+        typer.Option(
+            "--mapping-duration",
+            min=10.0,
+            help="Mapping run first, s per mapped planner's loop through the tasks "
+            "(A* social and A* shortest).",
+        ),
+    ] = MAPPING_DURATION,
     seed: Annotated[int, typer.Option("--seed", min=0, help="First crowd seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"

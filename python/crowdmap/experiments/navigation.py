@@ -172,7 +172,10 @@ class NavigationConfig:
     timeout_per_metre, min_timeout
         Timeout: ``max(min_timeout, timeout_per_metre x straight-line distance)``, s.
     mapping_duration
-        Length of the mapping run, s.
+        Length of the mapping run per planner of `mapping_planners`, s.
+    mapping_planners
+        The planners whose paths through the tasks the mapping run drives (see
+        `navigation_route`), so the map covers where each of them will send the robot.
     filter
         Particle filter settings (as in the localization experiment).
     episode
@@ -194,10 +197,17 @@ class NavigationConfig:
     timeout_per_metre: Positive = 4.0
     min_timeout: Positive = 60.0
     mapping_duration: Positive = MAPPING_DURATION
+    mapping_planners: tuple[str, ...] = ("astar-social", "astar-shortest")
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
     def __post_init__(self) -> None:
+        unknown = [p for p in self.mapping_planners if p not in PLANNERS]
+        if unknown or not self.mapping_planners:
+            raise InputError(
+                f"NavigationConfig.mapping_planners: expected one or more of "
+                f"{', '.join(PLANNERS)}, got {list(self.mapping_planners)!r}"
+            )
         if self.lost.max_wait >= self.stuck_time:
             raise InputError(
                 f"lost.max_wait: a stop to relocalize ({self.lost.max_wait:g} s) must be "
@@ -372,20 +382,61 @@ def task_route(
 
 
 def mapping_stage(scene: Scene, seed: int, config: NavigationConfig | None = None) -> FlowMap:
-    """The robot's crowd-flow map from a mapping run of ``config.mapping_duration`` s
-    along the scene's tasks (`task_route`)."""
+    """The robot's crowd-flow map from the mapping run of `navigation_mapping_config`."""
     cfg = config or NavigationConfig()
-    return run_mapping(scene, seed, navigation_mapping_config(scene, cfg)).robot_map
+    return run_mapping(scene, seed, navigation_mapping_config(scene, seed, cfg)).robot_map
 
 
-def navigation_mapping_config(scene: Scene, config: NavigationConfig) -> MappingConfig:
-    """The mapping settings of the navigation experiment's map: `task_route`, no
-    testing windows."""
+def navigation_route(
+    scene: Scene, seed: int, config: NavigationConfig | None = None
+) -> tuple[tuple[float, float], ...]:
+    """The navigation map's mapping route: the loops (`task_route`) of every planner of
+    ``config.mapping_planners``, one after the other.
+
+    A planner that plans with the flow cannot plan before there is a map, so when one is
+    listed a first mapping run of ``config.mapping_duration`` s along the shortest loop
+    (crowd seed `seed`) builds the map it plans on. The robot thus first maps the shortest
+    paths, then the places the flow planners send it to: a map of the shortest paths
+    alone leaves the social paths' cells with a handful of movements, whose modes are too
+    rough for the crowd localizer to match there.
+    """
+    cfg = config or NavigationConfig()
+    shortest = task_route(scene, cfg)
+    first: FlowMap | None = None
+    if any(p != "astar-shortest" for p in cfg.mapping_planners):
+        first_config = _mapping_config(cfg, shortest, cfg.mapping_duration)
+        first = run_mapping(scene, seed, first_config).robot_map
+    route: tuple[tuple[float, float], ...] = ()
+    for planner in cfg.mapping_planners:
+        flow_map = None if planner == "astar-shortest" else first
+        route += (
+            shortest
+            if flow_map is None
+            else task_route(scene, cfg, planner=planner, flow_map=flow_map)
+        )
+    return route
+
+
+def navigation_mapping_config(
+    scene: Scene, seed: int, config: NavigationConfig | None = None
+) -> MappingConfig:
+    """The mapping settings of the navigation experiment's map (crowd seed `seed`):
+    `navigation_route` (which may itself run a first mapping run) for
+    ``config.mapping_duration`` s per planner, so each planner's loop is driven about as
+    long as the shortest loop alone would be; no testing windows."""
+    cfg = config or NavigationConfig()
+    route = navigation_route(scene, seed, cfg)
+    return _mapping_config(cfg, route, cfg.mapping_duration * len(cfg.mapping_planners))
+
+
+def _mapping_config(
+    config: NavigationConfig, route: tuple[tuple[float, float], ...], duration: float
+) -> MappingConfig:
     return MappingConfig(
-        mapping_duration=config.mapping_duration,
+        mapping_duration=duration,
         testing_windows=0,
         episode=config.episode,
-        route=task_route(scene, config),
+        route=route,
     )
 
 

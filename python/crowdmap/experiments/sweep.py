@@ -6,8 +6,9 @@ any machine computes the same record. Kinds:
 
 - ``mapping`` (seed ``seed + 1000``): per scene, the mapping experiment on the scene's
   patrol (method ""), whose robot map the scene's localization episodes use, and, when
-  there are navigation runs, a mapping run along the scene's tasks (method ``"tasks"``,
-  `crowdmap.experiments.navigation.task_route`), whose map the navigation episodes use;
+  there are navigation runs, a mapping run along the planners' paths through the scene's
+  tasks (method ``"tasks"``, `crowdmap.experiments.navigation.navigation_route`), whose
+  map the navigation episodes use;
 - ``localization`` (per scene and seed): the four localizers on one patrol (Table 1);
 - ``navigation`` (per scene, ``localizer/planner`` and run): one run to a task (Table 2);
 - ``replay`` (per recording given with ``data``): held-out map quality and replay
@@ -66,10 +67,10 @@ class ReproduceConfig:
         Table 1: the localization experiment and its seeds per scene. Its runs use the
         mapping experiment's map, so its ``mapping_duration`` must be the mapping's.
     navigation, navigation_runs, localizers, planners
-        Table 2: the navigation experiment (its own ``mapping_duration`` sets the mapping
-        run along the tasks that builds its map), runs per combination, and the
-        combinations (``ground-truth`` is the reference row; the paper's are ``amcl``
-        and ``crowd``).
+        Table 2: the navigation experiment (its own ``mapping_duration`` and
+        ``mapping_planners`` set the mapping run along the tasks that builds its map),
+        runs per combination, and the combinations (``ground-truth`` is the reference
+        row; the paper's are ``amcl`` and ``crowd``).
     data
         Recordings (ETH/UCY scene folders or obsmat files) for the real-crowd results.
     """
@@ -262,7 +263,7 @@ def map_for(episode: Episode) -> tuple[str, str]:
 def _mapping(config: ReproduceConfig, episode: Episode) -> tuple[dict[str, Any], bytes]:
     scene = load_scene(episode.scene)
     cfg = (
-        navigation_mapping_config(scene, config.navigation)
+        navigation_mapping_config(scene, episode.seed, config.navigation)
         if episode.method == TASK_MAP
         else config.mapping
     )
