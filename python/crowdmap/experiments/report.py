@@ -121,6 +121,8 @@ def _setup(config: ReproduceConfig) -> list[str]:
         f"| localization runs | 300 s, 500 particles | {config.localization_seeds} seeds x "
         f"{config.localization.duration:g} s, {config.localization.filter.n_particles} "
         "particles |",
+        f"| navigation map | - | {nav.mapping_duration:g} s per loop through the tasks, "
+        f"loops of {', '.join(nav.mapping_planners)} |",
         f"| navigation runs | 50 per scene | {config.navigation_runs} per combination, "
         f"{nav.resolution:g} m planning cells, w_rc {nav.cost.w_rc:g}, "
         f"w_lc {nav.cost.w_lc:g}, c_min {nav.cost.c_min:g} |",
