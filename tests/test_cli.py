@@ -195,6 +195,11 @@ def test_usage_errors_are_one_line_naming_the_option():
         (["map", "--dt=0"], "--dt: expected a positive number"),
         (["simulate", "--scene-file", "nosuch.yaml"], "--scene-file: nosuch.yaml: no such file"),
         (["reproduce", "--out", "r", "--data", "no/such/recording"], "--data: "),
+        (["reproduce", "--out", "r", "--mapping-planners", "dijkstra"], "--mapping-planners: "),
+        (
+            ["experiment", "navigation", "fountain", "--mapping-planners", ""],
+            "--mapping-planners: ",
+        ),
         (["simulate", "fountain", "--video", "run.txt"], "--video run.txt: expected a .gif"),
         (["map", "--plot", "m.xyz"], "--plot m.xyz: cannot write a figure"),
     ):

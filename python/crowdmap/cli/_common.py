@@ -30,6 +30,15 @@ SceneFileOpt = Annotated[
 SeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")]
 ResolutionOpt = Annotated[float, typer.Option("--resolution", help="Cell side, m.")]
 JsonOpt = Annotated[bool, typer.Option("--json", metavar="", help="Print the result as JSON.")]
+MappingPlannersOpt = Annotated[
+    str,
+    typer.Option(
+        "--mapping-planners",
+        help="Comma-separated planners whose loops through the tasks the navigation map's "
+        "mapping run drives (see NavigationConfig.mapping_planners).",
+    ),
+]
+
 MappingDurationOpt = Annotated[
     float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")
 ]

@@ -15,6 +15,7 @@ from crowdmap._files import check_writable, write_text
 from crowdmap.cli._common import (
     JsonOpt,
     MappingDurationOpt,
+    MappingPlannersOpt,
     ResolutionOpt,
     SceneArg,
     SceneFileOpt,
@@ -213,10 +214,11 @@ def navigation_command(
         typer.Option(
             "--mapping-duration",
             min=10.0,
-            help="Mapping run first, s per mapped planner's loop through the tasks "
-            "(A* social and A* shortest).",
+            help="Mapping run first, s per loop through the tasks it drives "
+            "(NavigationConfig.mapping_planners: the shortest loop by default).",
         ),
     ] = MAPPING_DURATION,
+    mapping_planners: MappingPlannersOpt = "astar-shortest",
     seed: Annotated[int, typer.Option("--seed", min=0, help="First crowd seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"
@@ -248,7 +250,8 @@ def navigation_command(
     scene = scene_from(name, scene_file)
     locs = parse_names(localizers, NAV_LOCALIZERS, "--localizers")
     plans = parse_names(planners, PLANNERS, "--planners")
-    config = NavigationConfig(mapping_duration=mapping_duration)
+    mapping = parse_names(mapping_planners, PLANNERS, "--mapping-planners")
+    config = NavigationConfig(mapping_duration=mapping_duration, mapping_planners=mapping)
     total = runs * len(locs) * len(plans)
     log = None
     if rerun is not None:

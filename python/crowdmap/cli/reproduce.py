@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from crowdmap.cli._common import MappingPlannersOpt, parse_names
 from crowdmap.errors import InputError
 
 
@@ -52,6 +53,7 @@ def reproduce_command(
             show_default=False,
         ),
     ] = None,
+    mapping_planners: MappingPlannersOpt = "astar-shortest",
     force: Annotated[
         bool,
         typer.Option("--force", metavar="", help="Replace results of a different configuration."),
@@ -65,6 +67,7 @@ def reproduce_command(
     from crowdmap.experiments.report import write_report
     from crowdmap.experiments.runner import run_sweep
     from crowdmap.experiments.sweep import QUICK, ReproduceConfig
+    from crowdmap.planning.planners import PLANNERS
     from crowdmap.sim.scene import builtin_scenes
 
     if workers is not None and workers < 1:
@@ -80,6 +83,8 @@ def reproduce_command(
                 f"got {scenes!r}"
             )
         config = replace(config, scenes=names)
+    planners = parse_names(mapping_planners, PLANNERS, "--mapping-planners")
+    config = replace(config, navigation=replace(config.navigation, mapping_planners=planners))
     if data:
         for p in data:
             if not p.exists():
