@@ -1,0 +1,90 @@
+"""How much does one mapping run decide CrowdLocalizer's navigation success?
+
+Run from the repository root::
+
+    python benchmarks/map_seed_spread.py [--mapping-seeds 1100 1200 1300] [--seeds 100 112]
+    python benchmarks/map_seed_spread.py --mapping-planners astar-social,astar-shortest
+
+Table 2 builds each scene's navigation map from one mapping run (seed 1000), so its
+CrowdLocalizer rows, and their Wilson intervals, which count only the crowd seeds, hold
+for that map alone. Here each scene's navigation map is built from several mapping seeds
+(by default 1100, 1200 and 1300, not the reported 1000), and CrowdLocalizer drives the
+same navigation runs (crowd seeds 100 to 111 by default, not the reported 0-49; run i
+takes task i % tasks, as in the experiment) with each map. Printed per scene and planner:
+the goals reached with each map and the spread between the maps.
+``--mapping-planners`` chooses the navigation map's loops
+(`crowdmap.experiments.navigation.NavigationConfig.mapping_planners`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+from crowdmap.experiments.navigation import NavigationConfig, mapping_stage, run_navigation
+from crowdmap.planning.planners import PLANNERS
+from crowdmap.sim.scene import builtin_scenes, load_scene
+
+
+def goals(
+    scene_name: str,
+    mapping_seed: int,
+    planners: tuple[str, ...],
+    seeds: range,
+    cfg: NavigationConfig,
+) -> dict[str, int]:
+    """Goals reached by CrowdLocalizer with each planner on `seeds`, with the navigation
+    map of `mapping_seed`."""
+    scene = load_scene(scene_name)
+    flow_map = mapping_stage(scene, mapping_seed, cfg)
+    tasks = len(scene.robot.tasks)
+    return {
+        p: sum(
+            run_navigation(scene, flow_map, "crowd", p, s % tasks, s, cfg).success for s in seeds
+        )
+        for p in planners
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--scenes", default="fountain,canteen,conference")
+    parser.add_argument("--mapping-seeds", type=int, nargs="+", default=[1100, 1200, 1300])
+    parser.add_argument("--seeds", type=int, nargs=2, default=[100, 112], metavar=("FROM", "TO"))
+    parser.add_argument("--planners", default="astar-shortest,astar-social,crowdplanner")
+    parser.add_argument("--mapping-planners", default="astar-shortest")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    planners = tuple(args.planners.split(","))
+    mapping = tuple(args.mapping_planners.split(","))
+    for p in planners + mapping:
+        if p not in PLANNERS:
+            parser.error(f"planner {p!r}: expected one of {', '.join(PLANNERS)}")
+    scenes = args.scenes.split(",")
+    for s in scenes:
+        if s not in builtin_scenes():
+            parser.error(f"scene {s!r}: expected one of {', '.join(builtin_scenes())}")
+    cfg = replace(NavigationConfig(), mapping_planners=mapping)
+    seeds = range(*args.seeds)
+    jobs = [(s, m) for s in scenes for m in args.mapping_seeds]
+    # spawn, not fork: the core's thread pool does not survive a fork
+    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {job: pool.submit(goals, *job, planners, seeds, cfg) for job in jobs}
+        results = {job: f.result() for job, f in futures.items()}
+    print(
+        f"CrowdLocalizer, goals of {len(seeds)} runs (crowd seeds {seeds.start}-"
+        f"{seeds.stop - 1}) per navigation map; map loops: {', '.join(mapping)}"
+    )
+    header = " ".join(f"{m:>6d}" for m in args.mapping_seeds)
+    print(f"{'scene':12s} {'planner':16s} {header}  spread")
+    for scene in scenes:
+        for p in planners:
+            row = [results[(scene, m)][p] for m in args.mapping_seeds]
+            cells = " ".join(f"{g:6d}" for g in row)
+            print(f"{scene:12s} {p:16s} {cells}  {max(row) - min(row):6d}")
+
+
+if __name__ == "__main__":
+    main()
