@@ -397,9 +397,9 @@ def navigation_route(
     A planner that plans with the flow cannot plan before there is a map, so when one is
     listed a first mapping run of ``config.mapping_duration`` s along the shortest loop
     (crowd seed `seed`) builds the map it plans on. The robot thus first maps the shortest
-    paths, then the places the flow planners send it to: a map of the shortest paths
-    alone leaves the social paths' cells with a handful of movements, whose modes are too
-    rough for the crowd localizer to match there.
+    paths, then the places the flow planners send it to, since a map of the shortest
+    paths alone has few movements in the social paths' cells. The flow planners plan
+    again on the final map, and their paths may leave the loops it was mapped along.
     """
     cfg = config or NavigationConfig()
     shortest = task_route(scene, cfg)
