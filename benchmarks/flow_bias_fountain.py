@@ -18,7 +18,7 @@ CrowdLocalizer's estimate towards the fountain.
 The profiles are printed for these maps, all from mapping runs of seed
 ``--mapping-seed`` with the navigation experiment's settings:
 
-- ``robot``: the navigation experiment's map (600 s along the tasks' shortest paths,
+- ``robot``: the map of the shortest loop only (600 s along the tasks' shortest paths,
   close round the fountain; what the robot's tracker sees);
 - ``bird's-eye``: every pedestrian's movements in that run (the ground truth map);
 - ``unoccluded``: the same route and tracker, but people and walls hide nobody;
@@ -26,6 +26,7 @@ The profiles are printed for these maps, all from mapping runs of seed
 - ``both loops 600/1200/2400 s``: the robot first drives the tasks' A* (social) paths,
   planned on the ``robot`` map (about 376 m), then the shortest paths (about 288 m),
   round and round at 0.6 m/s; in 600 s it drives almost only the A* (social) paths.
+  The 1200 s one is the navigation experiment's map (its default ``mapping_planners``).
 
 ``--navigate`` then runs CrowdLocalizer + A* (social) with each map on crowd seeds 100 to
 163 (tasks 0-2, 48 runs) and prints the goals reached and the mean angle about the

@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python benchmarks/map_seed_spread.py [--mapping-seeds 1100 1200 1300] [--seeds 100 112]
-    python benchmarks/map_seed_spread.py --mapping-planners astar-social,astar-shortest
+    python benchmarks/map_seed_spread.py --mapping-planners astar-shortest
 
 Table 2 builds each scene's navigation map from one mapping run (seed 1000), so its
 CrowdLocalizer rows, and their Wilson intervals, which count only the crowd seeds, hold
@@ -13,7 +13,8 @@ same navigation runs (crowd seeds 100 to 111 by default, not the reported 0-49; 
 takes task i % tasks, as in the experiment) with each map. Printed per scene and planner:
 the goals reached with each map and the spread between the maps.
 ``--mapping-planners`` chooses the navigation map's loops
-(`crowdmap.experiments.navigation.NavigationConfig.mapping_planners`).
+(`crowdmap.experiments.navigation.NavigationConfig.mapping_planners`; by default the
+experiment's: A* social, then A* shortest).
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def main() -> None:
     parser.add_argument("--mapping-seeds", type=int, nargs="+", default=[1100, 1200, 1300])
     parser.add_argument("--seeds", type=int, nargs=2, default=[100, 112], metavar=("FROM", "TO"))
     parser.add_argument("--planners", default="astar-shortest,astar-social,crowdplanner")
-    parser.add_argument("--mapping-planners", default="astar-shortest")
+    parser.add_argument("--mapping-planners", default=",".join(NavigationConfig().mapping_planners))
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     planners = tuple(args.planners.split(","))

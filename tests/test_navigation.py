@@ -309,8 +309,8 @@ def test_a_broken_covariance_ends_the_run(monkeypatch: pytest.MonkeyPatch) -> No
 
 def test_the_navigation_map_is_built_along_the_tasks() -> None:
     """The mapping route passes the task's start and goal, goes round the box rather than
-    through it, and keeps its waypoints about 1 m apart; with the social planner listed it
-    drives the social loop (planned on a first map) and then the shortest one."""
+    through it, and keeps its waypoints about 1 m apart; by default it drives the social
+    loop (planned on a first map) and then the shortest one."""
     from crowdmap.experiments.navigation import navigation_mapping_config, navigation_route
 
     scene = parse_scene(EMPTY, "empty-test")
@@ -321,8 +321,9 @@ def test_the_navigation_map_is_built_along_the_tasks() -> None:
     assert np.linalg.norm(route - [10.0, 5.0], axis=1).min() > 1.5 + scene.robot.radius
     gaps = np.linalg.norm(np.diff(route, axis=0), axis=1)
     assert 0.9 < np.median(gaps) < 1.5 and gaps.max() < 2.0
-    assert navigation_mapping_config(scene, 1, FAST).route == task_route(scene, FAST)
-    both = replace(FAST, mapping_duration=30.0, mapping_planners=("astar-social", "astar-shortest"))
+    shortest_only = replace(FAST, mapping_planners=("astar-shortest",))
+    assert navigation_mapping_config(scene, 1, shortest_only).route == task_route(scene, FAST)
+    both = replace(FAST, mapping_duration=30.0)
     loop = task_route(scene, both)
     route = navigation_route(scene, 1, both)
     assert route[-len(loop) :] == loop

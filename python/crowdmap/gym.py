@@ -48,8 +48,7 @@ task and crowd seed meets the same crowd (`crowdmap.experiments.navigation.run_p
 The ``crowd`` localizer and the ``flow`` observation need the robot's flow map: pass
 ``flow_map``, or the environment builds it once, at construction, with the navigation
 experiment's mapping run along the tasks (`mapping_stage`, crowd seed ``map_seed``),
-which takes some tens of seconds (more than twice as long when ``mapping_planners`` lists
-a flow planner, see `navigation_route`).
+which takes about a minute of computing (two mapping runs, see `navigation_route`).
 """
 
 from __future__ import annotations

@@ -215,10 +215,10 @@ def navigation_command(
             "--mapping-duration",
             min=10.0,
             help="Mapping run first, s per loop through the tasks it drives "
-            "(NavigationConfig.mapping_planners: the shortest loop by default).",
+            "(NavigationConfig.mapping_planners).",
         ),
     ] = MAPPING_DURATION,
-    mapping_planners: MappingPlannersOpt = "astar-shortest",
+    mapping_planners: MappingPlannersOpt = "astar-social,astar-shortest",
     seed: Annotated[int, typer.Option("--seed", min=0, help="First crowd seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"

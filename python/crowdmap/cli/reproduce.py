@@ -53,7 +53,7 @@ def reproduce_command(
             show_default=False,
         ),
     ] = None,
-    mapping_planners: MappingPlannersOpt = "astar-shortest",
+    mapping_planners: MappingPlannersOpt = "astar-social,astar-shortest",
     force: Annotated[
         bool,
         typer.Option("--force", metavar="", help="Replace results of a different configuration."),

@@ -175,8 +175,8 @@ class NavigationConfig:
         Length of the mapping run per planner of `mapping_planners`, s.
     mapping_planners
         The planners whose paths through the tasks the mapping run drives, one loop after
-        the other (see `navigation_route`): by default the shortest paths only;
-        ``("astar-social", "astar-shortest")`` also drives the social paths.
+        the other (see `navigation_route`): by default the A* (social) paths, then the
+        shortest ones; ``("astar-shortest",)`` drives the shortest paths only.
     filter
         Particle filter settings (as in the localization experiment).
     episode
@@ -198,7 +198,7 @@ class NavigationConfig:
     timeout_per_metre: Positive = 4.0
     min_timeout: Positive = 60.0
     mapping_duration: Positive = MAPPING_DURATION
-    mapping_planners: tuple[str, ...] = ("astar-shortest",)
+    mapping_planners: tuple[str, ...] = ("astar-social", "astar-shortest")
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
