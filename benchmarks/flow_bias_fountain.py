@@ -48,8 +48,8 @@ from crowdmap.experiments.navigation import (
     NavigationConfig,
     NavigationStep,
     navigation_mapping_config,
+    navigation_route,
     run_navigation,
-    task_route,
 )
 from crowdmap.flowmap import FlowMap
 from crowdmap.localization.flow_model import FlowMatchingModel
@@ -58,6 +58,7 @@ from matplotlib.figure import Figure
 
 CENTRE = np.array([25.0, 25.0])  # the fountain's centre in the built-in scene
 BANDS = ((6.5, 11.5), (11.0, 14.5))  # the ring (radius 9 m, 4 m wide) and its outer edge, m
+BOTH = ("astar-social", "astar-shortest")  # the A* (social) loop, then the shortest
 OFFSETS = np.linspace(-1.0, 1.0, 11)  # radial offsets of the scored poses, m
 
 
@@ -68,8 +69,8 @@ def maps(scene: Scene, seed: int, cfg: NavigationConfig) -> dict[str, FlowMap]:
     first: MappingResult = run_mapping(scene, seed, base)
     sensors = replace(base.episode.sensors, occlude_people=False, occlude_static=False)
     unoccluded = replace(base, episode=replace(base.episode, sensors=sensors))
-    loops = task_route(scene, cfg, planner="astar-social", flow_map=first.robot_map)
-    loops += task_route(scene, cfg)
+    # the navigation experiment's loops (its first mapping run is `first` again)
+    loops = navigation_route(scene, seed, replace(cfg, mapping_planners=BOTH))
     out = {
         "robot": first.robot_map,
         "bird's-eye": first.truth_map,

@@ -409,12 +409,10 @@ def navigation_route(
         first = run_mapping(scene, seed, first_config).robot_map
     route: tuple[tuple[float, float], ...] = ()
     for planner in cfg.mapping_planners:
-        flow_map = None if planner == "astar-shortest" else first
-        route += (
-            shortest
-            if flow_map is None
-            else task_route(scene, cfg, planner=planner, flow_map=flow_map)
-        )
+        if planner == "astar-shortest":
+            route += shortest
+        else:
+            route += task_route(scene, cfg, planner=planner, flow_map=first)
     return route
 
 
