@@ -40,6 +40,7 @@ TINY = ReproduceConfig(
         filter=FilterConfig(n_particles=50),
     ),
     navigation_runs=3,
+    navigation_maps=2,
     localizers=("ground-truth",),
     planners=("astar-shortest",),
     data=("no/such/recording/obsmat.txt",),
@@ -65,11 +66,17 @@ def test_sweep_records_every_episode_and_the_failure(reference: Path) -> None:
     records = _records(reference / "results.sqlite")
     assert set(records) == {e.key for e in TINY.episodes()}
     # navigation runs on a map built along the scene's tasks, localization on the patrol's
+    # (TINY: 3 runs on 2 maps, so run 2 drives on run 0's map again)
     assert records["mapping/fountain/tasks/1000/0"][0] == "ok"
+    assert records["mapping/fountain/tasks/1001/0"][0] == "ok"
+    assert "mapping/fountain/tasks/1002/0" not in records
     assert records["mapping/fountain//1000/0"][0] == "ok"
-    nav = Episode("navigation", "fountain", "ground-truth/astar-shortest", 0)
-    assert map_for(nav) == ("fountain", "tasks")
-    assert map_for(Episode("localization", "fountain", "", 0)) == ("fountain", "")
+    for run, map_seed in ((0, 1000), (1, 1001), (2, 1000)):
+        nav = Episode("navigation", "fountain", "ground-truth/astar-shortest", run, run)
+        assert map_for(TINY, nav) == ("fountain", "tasks", map_seed)
+        record = json.loads(records[nav.key][1] or "{}")
+        assert record["map_seed"] == map_seed
+    assert map_for(TINY, Episode("localization", "fountain", "", 0)) == ("fountain", "", 1000)
     failed = {k: v for k, v in records.items() if v[0] == "error"}
     assert list(failed) == ["replay/recording/no/such/recording/obsmat.txt/0/0"]
     assert "no/such/recording" in (failed[next(iter(failed))][2] or "")
@@ -134,8 +141,13 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     assert "| fountain | ground-truth/astar-shortest | 3 |" in report
     assert "[3.470]" in report  # the paper's Table 1 value beside ours
     rows = [r.split(" | ") for r in report.splitlines() if r.startswith("| fountain | ")]
-    table2 = [r for r in rows if "/" in r[1]]  # localizer/planner rows
+    table2 = [r for r in rows if "/" in r[1] and len(r) > 4]  # localizer/planner rows
     assert table2 and "| by estimate |" in report
+    # successes per navigation map: runs 0 and 2 on map 1000, run 1 on map 1001
+    by_map = [r for r in rows if "/" in r[1] and len(r) == 4]
+    assert "| map 1000 | map 1001 |" in report
+    assert [(r[2].split("/")[1], r[3].split("/")[1]) for r in by_map] == [("2", "1 |")]
+    assert "2 per scene (mapping seeds 1000-1001; run i on map i mod 2)" in report
     for r in table2:  # the arrivals by estimate add the off-goal stops to the successes
         off_goal = int(r[13])
         assert float(r[6]) == pytest.approx(float(r[3]) + off_goal / int(r[2]), abs=0.006)

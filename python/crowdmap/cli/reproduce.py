@@ -54,6 +54,15 @@ def reproduce_command(
         ),
     ] = None,
     mapping_planners: MappingPlannersOpt = "astar-social,astar-shortest",
+    navigation_maps: Annotated[
+        int | None,
+        typer.Option(
+            "--navigation-maps",
+            help="Navigation maps per scene, each from its own mapping run; run i drives "
+            "on map i mod N (default 3, 2 with --quick).",
+            show_default=False,
+        ),
+    ] = None,
     force: Annotated[
         bool,
         typer.Option("--force", metavar="", help="Replace results of a different configuration."),
@@ -72,6 +81,8 @@ def reproduce_command(
 
     if workers is not None and workers < 1:
         raise InputError(f"--workers: expected at least 1, got {workers}")
+    if navigation_maps is not None and navigation_maps < 1:
+        raise InputError(f"--navigation-maps: expected at least 1, got {navigation_maps}")
     check_writable(out, "--out", folder=True)
     config = QUICK if quick else ReproduceConfig()
     if scenes is not None:
@@ -85,6 +96,8 @@ def reproduce_command(
         config = replace(config, scenes=names)
     planners = parse_names(mapping_planners, PLANNERS, "--mapping-planners")
     config = replace(config, navigation=replace(config.navigation, mapping_planners=planners))
+    if navigation_maps is not None:
+        config = replace(config, navigation_maps=navigation_maps)
     if data:
         for p in data:
             if not p.exists():

@@ -121,7 +121,9 @@ def _setup(config: ReproduceConfig) -> list[str]:
         f"| localization runs | 300 s, 500 particles | {config.localization_seeds} seeds x "
         f"{config.localization.duration:g} s, {config.localization.filter.n_particles} "
         "particles |",
-        f"| navigation map | - | {nav.mapping_duration:g} s per loop through the tasks, "
+        f"| navigation maps | - | {config.navigation_maps} per scene (mapping seeds "
+        f"{_seed_range(config)}; run i on map i mod {config.navigation_maps}), "
+        f"{nav.mapping_duration:g} s per loop through the tasks, "
         f"loops of {', '.join(nav.mapping_planners)} |",
         f"| navigation runs | 50 per scene | {config.navigation_runs} per combination, "
         f"{nav.resolution:g} m planning cells, w_rc {nav.cost.w_rc:g}, "
@@ -130,6 +132,12 @@ def _setup(config: ReproduceConfig) -> list[str]:
         "as runs of consecutive steps above the threshold |",
         "",
     ]
+
+
+def _seed_range(config: ReproduceConfig) -> str:
+    first = config.navigation_map_seed(0)
+    last = config.navigation_map_seed(config.navigation_maps - 1)
+    return f"{first}" if first == last else f"{first}-{last}"
 
 
 def _mapping(eps: list[StoredEpisode], figures: Path) -> list[str]:
@@ -294,9 +302,34 @@ def _navigation(
     save_figure(
         plot_ca_actions(out, "collision-avoidance actions"), figures / "ca_actions.png", dpi=110
     )
+    lines += _by_map(eps)
     lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
     return [*lines, ""], out
+
+
+def _by_map(eps: list[StoredEpisode]) -> list[str]:
+    """Successes per navigation map (runs' ``map_seed``), when there are several."""
+    seeds = sorted({e.record["map_seed"] for e in eps if "map_seed" in e.record})
+    if len(seeds) < 2:
+        return []
+    lines = [
+        "",
+        "Successes / runs per navigation map (mapping seed): how much the one map a robot "
+        "builds decides a cell.",
+        "",
+        "| scene | localizer/planner | " + " | ".join(f"map {m}" for m in seeds) + " |",
+        "|---|---|" + "---|" * len(seeds),
+    ]
+    cells: dict[tuple[str, str], dict[int, list[bool]]] = defaultdict(lambda: defaultdict(list))
+    for e in eps:
+        r = e.record
+        if "map_seed" in r:
+            cells[(e.scene, e.method)][r["map_seed"]].append(bool(r["success"]))
+    for (scene, method), runs in sorted(cells.items()):
+        row = " | ".join(f"{sum(runs[m])}/{len(runs[m])}" for m in seeds)
+        lines.append(f"| {scene} | {method} | {row} |")
+    return lines
 
 
 def _replay(eps: list[StoredEpisode]) -> list[str]:

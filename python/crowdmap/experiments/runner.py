@@ -193,16 +193,16 @@ def run_sweep(
             if not todo:
                 continue
             maps = {
-                (e.scene, e.method): e.blob
+                (e.scene, e.method, e.seed): e.blob
                 for e in store.episodes("mapping")
                 if e.status == "ok" and e.blob is not None
             }
             jobs, orphans = [], []
             for e in todo:
-                if e.kind in ("localization", "navigation") and map_for(e) not in maps:
+                if e.kind in ("localization", "navigation") and map_for(config, e) not in maps:
                     orphans.append(e)
                 else:
-                    jobs.append(_Job(e, maps.get(map_for(e))))
+                    jobs.append(_Job(e, maps.get(map_for(config, e))))
             for e in orphans:
                 store.add(
                     e.key,
@@ -213,7 +213,7 @@ def run_sweep(
                     "error",
                     None,
                     error="no flow map: the mapping episode "
-                    f"{'/'.join(filter(None, map_for(e)))} failed",
+                    f"{'/'.join(str(p) for p in map_for(config, e) if p != '')} failed",
                 )
                 bar.update(e.kind, ok=False)
             assert runner is not None

@@ -4,11 +4,12 @@ An `Episode` names what to run (kind, scene, method, seed); `run_episode` runs i
 (`ReproduceConfig`, episode, flow map) alone and returns a JSON record, so any process on
 any machine computes the same record. Kinds:
 
-- ``mapping`` (seed ``seed + 1000``): per scene, the mapping experiment on the scene's
-  patrol (method ""), whose robot map the scene's localization episodes use, and, when
-  there are navigation runs, a mapping run along the planners' paths through the scene's
-  tasks (method ``"tasks"``, `crowdmap.experiments.navigation.navigation_route`), whose
-  map the navigation episodes use;
+- ``mapping``: per scene, the mapping experiment on the scene's patrol (method "", seed
+  ``seed + 1000``), whose robot map the scene's localization episodes use, and, when
+  there are navigation runs, ``navigation_maps`` mapping runs along the planners' paths
+  through the scene's tasks (method ``"tasks"``, seeds ``seed + 1000`` on,
+  `crowdmap.experiments.navigation.navigation_route`); navigation run i uses map
+  ``i % navigation_maps`` (`map_for`);
 - ``localization`` (per scene and seed): the four localizers on one patrol (Table 1);
 - ``navigation`` (per scene, ``localizer/planner`` and run): one run to a task (Table 2);
 - ``replay`` (per recording given with ``data``): held-out map quality and replay
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from crowdmap import __version__
-from crowdmap._config import NonNegativeCount, settings
+from crowdmap._config import Count, NonNegativeCount, settings
 from crowdmap.errors import InputError
 from crowdmap.experiments.localization import METHODS, LocalizationConfig, run_localization
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
@@ -59,7 +60,8 @@ class ReproduceConfig:
         Built-in scene names.
     seed
         Base seed: mapping uses ``seed + 1000``, localization seeds ``seed .. seed + n - 1``,
-        navigation run i crowd seed ``seed + i``.
+        navigation run i crowd seed ``seed + i`` and the navigation map of mapping seed
+        ``seed + 1000 + i % navigation_maps``.
     mapping
         The mapping experiment (the mapping table and the patrol map that localization
         uses); its ``route`` must be None (the scene's patrol).
@@ -71,6 +73,11 @@ class ReproduceConfig:
         ``mapping_planners`` set the mapping run along the tasks that builds its map),
         runs per combination, and the combinations (``ground-truth`` is the reference
         row; the paper's are ``amcl`` and ``crowd``).
+    navigation_maps
+        Navigation maps per scene, each from its own mapping run (mapping seeds
+        ``seed + 1000`` on); run i drives on map ``i % navigation_maps``, so Table 2's
+        cells average over maps as well as crowds (one mapping run moves CrowdLocalizer's
+        success by up to half its runs, ``benchmarks/map_seed_spread.py``).
     data
         Recordings (ETH/UCY scene folders or obsmat files) for the real-crowd results.
     """
@@ -82,6 +89,7 @@ class ReproduceConfig:
     localization_seeds: NonNegativeCount = 10
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     navigation_runs: NonNegativeCount = 50
+    navigation_maps: Count = 3
     localizers: tuple[str, ...] = NAV_LOCALIZERS
     planners: tuple[str, ...] = PLANNERS
     data: tuple[str, ...] = ()
@@ -145,7 +153,11 @@ class ReproduceConfig:
         number of runs, give or take one, in every cell of Table 2."""
         out = [Episode("mapping", s, "", self.seed + 1000) for s in self.scenes]
         if self.navigation_runs:
-            out += [Episode("mapping", s, TASK_MAP, self.seed + 1000) for s in self.scenes]
+            out += [
+                Episode("mapping", s, TASK_MAP, self.navigation_map_seed(j))
+                for j in range(min(self.navigation_maps, self.navigation_runs))
+                for s in self.scenes
+            ]
         for path in self.data:
             out.append(Episode("replay", recording_name(path), path, self.seed))
         for s in self.scenes:
@@ -157,6 +169,10 @@ class ReproduceConfig:
                     for plan in self.planners:
                         out.append(Episode("navigation", s, f"{loc}/{plan}", self.seed + i, i))
         return out
+
+    def navigation_map_seed(self, run: int) -> int:
+        """The mapping seed of the navigation map that navigation run `run` drives on."""
+        return self.seed + 1000 + run % self.navigation_maps
 
 
 def recording_name(path: str) -> str:
@@ -173,6 +189,7 @@ QUICK = ReproduceConfig(
     localization_seeds=2,
     navigation=NavigationConfig(mapping_duration=120.0, timeout_per_metre=3.0),
     navigation_runs=2,
+    navigation_maps=2,
     localizers=("amcl", "crowd"),
 )
 
@@ -251,13 +268,18 @@ def run_episode(
         trip = run_navigation(
             scene, flow_map, loc, plan, episode.run % tasks, episode.seed, config.navigation
         )
-        return trip.record(with_paths=True), None
+        return {
+            **trip.record(with_paths=True),
+            "map_seed": config.navigation_map_seed(episode.run),
+        }, None
     raise InputError(f"episode kind: expected one of {', '.join(KINDS)}, got {episode.kind!r}")
 
 
-def map_for(episode: Episode) -> tuple[str, str]:
-    """The (scene, method) of the mapping episode whose map `episode` needs."""
-    return (episode.scene, TASK_MAP if episode.kind == "navigation" else "")
+def map_for(config: ReproduceConfig, episode: Episode) -> tuple[str, str, int]:
+    """The (scene, method, seed) of the mapping episode whose map `episode` needs."""
+    if episode.kind == "navigation":
+        return (episode.scene, TASK_MAP, config.navigation_map_seed(episode.run))
+    return (episode.scene, "", config.seed + 1000)
 
 
 def _mapping(config: ReproduceConfig, episode: Episode) -> tuple[dict[str, Any], bytes]:
