@@ -18,6 +18,7 @@ from crowdmap.experiments.navigation import (
     position_std,
     run_experiment,
     run_navigation,
+    scene_costmap,
     summarize,
     task_route,
     wilson_interval,
@@ -393,3 +394,12 @@ def test_a_robot_behaviour_returning_nan_ends_the_run(monkeypatch: pytest.Monkey
     assert np.all(np.isfinite(run.truth))
     s = summarize([run.record()])["ground-truth/astar-shortest"]
     assert s["controller_failed"] == 1
+
+
+def test_only_a_crowd_localized_robot_plans_for_localizability() -> None:
+    scene = parse_scene(EMPTY, "empty.yaml")
+    fm = _blank_map(scene.bounds)
+    crowd = scene_costmap(scene, fm, FAST, "crowd")
+    assert crowd.localizability is not None and not crowd.localizability.any()
+    for name in ("amcl", "ground-truth", None):
+        assert scene_costmap(scene, fm, FAST, name).localizability is None

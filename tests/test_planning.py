@@ -18,7 +18,7 @@ from crowdmap.planning import (
     make_planner,
     read_ros_map,
 )
-from crowdmap.planning.costmap import OFFSETS
+from crowdmap.planning.costmap import OFFSETS, localizability_layer
 from crowdmap.planning.planners import CrowdPlanner
 from crowdmap.planning.search import shortest_path
 
@@ -351,3 +351,43 @@ def test_crowdplanner_update_after_a_plan_that_was_not_found():
     assert not planner.plan((0.5, 0.5), (4.5, 4.5)).found
     again = planner.update((3.5, 0.5))  # now on the goal's side of the wall
     assert again is not None and again.found
+
+
+def test_localizability_layer_sums_mapped_movements_per_second_in_range() -> None:
+    grid = Grid((0, 0), 1.0, (1, 9))
+    angle = np.full((1, 9), np.nan)
+    angle[0, 4] = 0.0  # one cell with a mode: 10 movements in 5 s watched, 2 per second
+    angle[0, 8] = 0.0  # one with a mode but never watched: adds nothing
+    fm = dataclasses.replace(_flow_map(grid, angle), coverage=np.array([[5.0] * 8 + [0.0]]))
+    fm = dataclasses.replace(fm, cell_count=np.where(np.arange(9) == 0, 10, fm.cell_count))
+    layer = localizability_layer(fm, 2.0)  # cell 0: seen, no modes, adds nothing either
+    assert layer.tolist() == [[0, 0, 2, 2, 2, 2, 2, 0, 0]]
+
+
+def test_localizability_penalty_charges_cells_with_little_to_match() -> None:
+    grid = Grid((0, 0), 1.0, (1, 9))
+    angle = np.full((1, 9), np.nan)
+    angle[0, 4] = 0.0
+    fm = dataclasses.replace(_flow_map(grid, angle), coverage=np.full((1, 9), 10.0))
+    params = CostParams(localizability_penalty=2.0, localizability_rate=2.0)
+    cm = Costmap.build(grid, flow_map=fm, params=params, sensing_range=2.0)
+    assert cm.localizability is not None
+    assert cm.localizability[0].tolist() == [0, 0, 1, 1, 1, 1, 1, 0, 0]  # 1 movement/s
+    cost = cm.move_costs()[0, :, EAST]
+    # in range: seen? no (1 + 1 unobserved) + 2 x (1 - 1/2); the mode's cell flows east
+    assert cost[2] == pytest.approx(2.0 + 1.0)
+    assert cost[4] == pytest.approx(0.2 + 1.0)
+    assert cost[0] == pytest.approx(2.0 + 2.0)  # out of range: the whole penalty
+    # no layer (not built, or no penalty): the costs of a costmap without it
+    plain = Costmap.build(grid, flow_map=fm, params=CostParams()).move_costs()[0, :, EAST]
+    assert Costmap.build(grid, flow_map=fm, params=params).localizability is None
+    assert Costmap.build(grid, flow_map=fm, params=params).move_costs()[0, :, EAST].tolist() == (
+        plain.tolist()
+    )
+    free = Costmap.build(grid, flow_map=fm, params=CostParams(), sensing_range=2.0)
+    assert free.move_costs()[0, :, EAST].tolist() == plain.tolist()
+    # the live layer keeps the penalty: it is about the map the localizer matches
+    live = LiveFlow.from_observations(grid, np.array([[0.5, 0.5, 1.0, 0.0]]))
+    assert cm.move_costs(live=live)[0, 0, EAST] > cm.move_costs(live=live)[0, 4, EAST] + 2.0
+    # the shortest-path planner's costs ignore it
+    assert cm.move_costs(flow=False)[0, :, EAST].tolist() == [1.0] * 8 + [np.inf]

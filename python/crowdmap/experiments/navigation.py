@@ -319,17 +319,26 @@ class NavigationStep:
 
 
 def scene_costmap(
-    scene: Scene, flow_map: FlowMap | None, config: NavigationConfig | None = None
+    scene: Scene,
+    flow_map: FlowMap | None,
+    config: NavigationConfig | None = None,
+    localizer: str | None = None,
 ) -> Costmap:
     """The planning costmap of a scene: its static geometry (unless ``flow_only``),
-    inflated by the robot radius plus margin, and `flow_map`'s flow layer."""
+    inflated by the robot radius plus margin, and `flow_map`'s flow layer; for the
+    ``crowd`` `localizer`, also the localizability layer over the tracker's range (the
+    flow planners then pay ``cost.localizability_penalty`` where the crowd localizer has
+    little to match)."""
     cfg = config or NavigationConfig()
     grid = Grid.from_extent(scene.bounds, cfg.resolution)
     occupancy = None if cfg.flow_only else occupancy_grid(scene)
     inflation = scene.robot.radius + cfg.inflation_margin
     # Flow-only: where nobody was seen is where the robot cannot know it may go.
     params = replace(cfg.cost, unobserved_penalty=math.inf) if cfg.flow_only else cfg.cost
-    return Costmap.build(grid, occupancy, flow_map, inflation=inflation, params=params)
+    sensing = cfg.episode.sensors.perception_range if localizer == "crowd" else None
+    return Costmap.build(
+        grid, occupancy, flow_map, inflation=inflation, params=params, sensing_range=sensing
+    )
 
 
 def task_route(
@@ -503,7 +512,7 @@ def run_navigation(
     obs, truth = episode.reset(seed=seed, start=start_pose)
     loc = navigation_localizer(localizer, episode, truth.robot_pose, flow_map, cfg.filter, seed)
     drive = Drive({localizer: loc}, obs.odometry)
-    costmap = scene_costmap(scene, flow_map, cfg)
+    costmap = scene_costmap(scene, flow_map, cfg, localizer)
     plnr = make_planner(planner, costmap, snap=True, replan_margin=cfg.replan_margin)
     first = plnr.plan(start_pose[:2], goal)
     timeout = max(

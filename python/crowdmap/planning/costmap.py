@@ -26,7 +26,14 @@ with w_rc = 1.0 and w_lc = 0.5 (the paper's). Going with a one-mode cell gives
 |v| - |v| = 0, so the clamp at c_min |v| (c_min > 0) keeps every cost positive and makes
 ``c_min`` x octile distance an admissible, consistent heuristic (`Costmap.h_scale`). Cells
 where nobody was ever seen cost ``(1 + unobserved_penalty) |v|`` (``inf`` blocks them);
-cells with people seen but no flow (everyone standing) cost |v|. Moves into or out of a
+cells with people seen but no flow (everyone standing) cost |v|. With a localizability
+layer (`Costmap.build`'s ``sensing_range``: a robot that localizes by the crowd), a move
+out of a cell from which fewer than ``localizability_rate`` mapped movements per second
+are expected in sensing range costs ``localizability_penalty (1 - E / rate) |v|`` more
+(E the cell's `Costmap.localizability`): the planner keeps the robot where its localizer
+has flow to match, as coastal navigation keeps a laser-localized robot near walls (N. Roy,
+W. Burgard, D. Fox and S. Thrun, "Coastal navigation: mobile robot navigation with
+uncertainty in dynamic environments", ICRA 1999). Moves into or out of a
 blocked cell, and diagonal moves that cut the corner of a blocked cell, cost ``inf``; with
 an infinite penalty the unseen cells count as blocked (the flow-only mode).
 
@@ -80,6 +87,10 @@ class CostParams:
     live_prior
         Person-seconds of live observation at which a cell's live flow weighs as much as
         its mapped flow (see "Live blending"), > 0.
+    localizability_penalty, localizability_rate
+        Extra cost per metre where the costmap's localizability layer expects fewer than
+        `localizability_rate` mapped movements per second in sensing range (see the
+        module docstring); a penalty of 0 turns it off.
     heuristic
         ``"admissible"`` (c_min x octile distance: searches are optimal) or ``"paper"``
         (plain octile distance, inadmissible once flow makes moves cheaper than their
@@ -91,6 +102,8 @@ class CostParams:
     c_min: PositiveShare = 0.2
     unobserved_penalty: NonNegativeOrInf = 1.0
     live_prior: Positive = 5.0
+    localizability_penalty: NonNegative = 0.0
+    localizability_rate: Positive = 1.0
     heuristic: str = "admissible"
 
     def __post_init__(self) -> None:
@@ -209,6 +222,10 @@ class Costmap:
         Whether anyone was ever seen in the cell (flow layer).
     params
         Cost weights.
+    localizability
+        Movements per second a robot in the cell can expect to see of people moving
+        where the flow map has modes (see `localizability_layer`); None without a
+        localizability layer.
     """
 
     grid: Grid
@@ -216,6 +233,7 @@ class Costmap:
     mode_vectors: NDArray[np.float64]
     observed: NDArray[np.bool_]
     params: CostParams = field(default_factory=CostParams)
+    localizability: NDArray[np.float64] | None = None
 
     @classmethod
     def build(
@@ -225,6 +243,7 @@ class Costmap:
         flow_map: FlowMap | None = None,
         inflation: float = 0.3,
         params: CostParams | None = None,
+        sensing_range: float | None = None,
     ) -> Costmap:
         """Build the static and flow layers on `grid`.
 
@@ -244,6 +263,10 @@ class Costmap:
             at least half the grid resolution, so that no move crosses a thin wall).
         params
             Cost weights.
+        sensing_range
+            With a `flow_map`, the range in which the robot tracks people, m: builds the
+            localizability layer (`localizability_layer`) for a robot that localizes by
+            the crowd. None builds none.
         """
         params = params or CostParams()
         half = grid.resolution / 2
@@ -271,7 +294,12 @@ class Costmap:
             observed = (inside & (flow_map.cell_count[r, c] > 0)).reshape(grid.shape)
         if np.isinf(params.unobserved_penalty):
             blocked = blocked | ~observed  # where nobody was seen is not known to be free
-        return cls(grid, blocked, vectors, observed, params)
+        localizability = None
+        if flow_map is not None and sensing_range is not None:
+            layer = localizability_layer(flow_map, positive(sensing_range, "sensing_range"))
+            r, c, inside = flow_map.grid.cell_of(centers)
+            localizability = np.where(inside, layer[r, c], 0.0).reshape(grid.shape)
+        return cls(grid, blocked, vectors, observed, params, localizability)
 
     @property
     def h_scale(self) -> float:
@@ -315,8 +343,9 @@ class Costmap:
             penalty = np.where(unseen, (1.0 - beta) * p.unobserved_penalty, 0.0)
             rc = beta * rc_live + (1.0 - beta) * rc_map
             lc = beta * lc_live + (1.0 - beta) * lc_map
-            blended = np.maximum(
-                length * (1.0 + penalty) + p.w_rc * rc + p.w_lc * lc, p.c_min * length
+            blended = (
+                np.maximum(length * (1.0 + penalty) + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
+                + length * self._cached("unlocalizable", self._unlocalizable)[cells][:, None]
             )
             bad = self._cached("bad", self._bad_moves)[cells]
             cost[cells] = np.where(bad, np.inf, blended)
@@ -354,7 +383,18 @@ class Costmap:
         rc, lc = self._cached("terms", self._flow_terms)
         cost = np.maximum(length + p.w_rc * rc + p.w_lc * lc, p.c_min * length)
         unseen = (1.0 + p.unobserved_penalty) * length
-        return self._block(np.where(self.observed[..., None], cost, unseen))
+        extra = self._cached("unlocalizable", self._unlocalizable)[..., None] * length
+        return self._block(np.where(self.observed[..., None], cost, unseen) + extra)
+
+    def _unlocalizable(self) -> NDArray[np.float64]:
+        """Extra cost per metre of leaving each cell, (rows, cols): the localizability
+        penalty (0 everywhere without a layer or a penalty)."""
+        p = self.params
+        if self.localizability is None or p.localizability_penalty == 0:
+            return np.zeros(self.grid.shape)
+        short = np.clip(1.0 - self.localizability / p.localizability_rate, 0.0, 1.0)
+        out: NDArray[np.float64] = p.localizability_penalty * short
+        return out
 
     def _bad_moves(self) -> NDArray[np.bool_]:
         """(rows, cols, 8) moves `_block` forbids."""
@@ -401,6 +441,27 @@ class Costmap:
         x0, y0 = self.grid.origin
         cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
         return np.column_stack((x0 + (cells[:, 1] + 0.5) * res, y0 + (cells[:, 0] + 0.5) * res))
+
+
+def localizability_layer(flow_map: FlowMap, sensing_range: float) -> NDArray[np.float64]:
+    """What a robot that localizes by the crowd can expect to see from each cell of
+    `flow_map`, shape (rows, cols), movements per second: the sum, over the cells whose
+    centres lie within `sensing_range` metres of the cell's centre, of each cell's
+    mapped movements per second watched (`FlowMap.cell_count` / `FlowMap.coverage`),
+    counting only cells with modes (a movement there is one the flow model can match).
+    Cells never watched, or with unknown coverage, add nothing; walls and people hiding
+    each other are not modelled."""
+    watched = np.nan_to_num(flow_map.coverage, nan=0.0)
+    has_modes = ~np.all(np.isnan(flow_map.mode_angle), axis=2)
+    rate = np.where(
+        (watched > 0) & has_modes, flow_map.cell_count / np.where(watched > 0, watched, 1.0), 0.0
+    )
+    res = flow_map.grid.resolution
+    n = int(sensing_range // res)
+    dy, dx = np.mgrid[-n : n + 1, -n : n + 1] * res
+    disk = (dx**2 + dy**2 <= sensing_range**2).astype(np.float64)
+    out: NDArray[np.float64] = ndimage.correlate(rate, disk, mode="constant", cval=0.0)
+    return out
 
 
 def _inflate(
