@@ -379,12 +379,13 @@ def test_localizability_penalty_charges_cells_with_little_to_match() -> None:
     assert cost[4] == pytest.approx(0.2 + 1.0)
     assert cost[0] == pytest.approx(2.0 + 2.0)  # out of range: the whole penalty
     # no layer (not built, or no penalty): the costs of a costmap without it
-    plain = Costmap.build(grid, flow_map=fm, params=CostParams()).move_costs()[0, :, EAST]
+    off = CostParams(localizability_penalty=0.0)
+    plain = Costmap.build(grid, flow_map=fm, params=off).move_costs()[0, :, EAST]
     assert Costmap.build(grid, flow_map=fm, params=params).localizability is None
     assert Costmap.build(grid, flow_map=fm, params=params).move_costs()[0, :, EAST].tolist() == (
         plain.tolist()
     )
-    free = Costmap.build(grid, flow_map=fm, params=CostParams(), sensing_range=2.0)
+    free = Costmap.build(grid, flow_map=fm, params=off, sensing_range=2.0)
     assert free.move_costs()[0, :, EAST].tolist() == plain.tolist()
     # the live layer keeps the penalty: it is about the map the localizer matches
     live = LiveFlow.from_observations(grid, np.array([[0.5, 0.5, 1.0, 0.0]]))

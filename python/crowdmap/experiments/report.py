@@ -127,7 +127,9 @@ def _setup(config: ReproduceConfig) -> list[str]:
         f"loops of {', '.join(nav.mapping_planners)} |",
         f"| navigation runs | 50 per scene | {config.navigation_runs} per combination, "
         f"{nav.resolution:g} m planning cells, w_rc {nav.cost.w_rc:g}, "
-        f"w_lc {nav.cost.w_lc:g}, c_min {nav.cost.c_min:g} |",
+        f"w_lc {nav.cost.w_lc:g}, c_min {nav.cost.c_min:g}, localizability penalty "
+        f"{nav.cost.localizability_penalty:g} below {nav.cost.localizability_rate:g} "
+        "movements/s (crowd localizer) |",
         "| #CA action | acceleration over t_traj = 0.5 s above 0.15 m/s² | the same, counted "
         "as runs of consecutive steps above the threshold |",
         "",

@@ -90,7 +90,11 @@ class CostParams:
     localizability_penalty, localizability_rate
         Extra cost per metre where the costmap's localizability layer expects fewer than
         `localizability_rate` mapped movements per second in sensing range (see the
-        module docstring); a penalty of 0 turns it off.
+        module docstring); a penalty of 0 turns it off. The penalty weighs as much as
+        `unobserved_penalty` (nothing to localize by costs as much as nothing seen); the
+        rate is one moving person in range. Both were checked, not chosen, on tuning
+        seeds (``benchmarks/map_seed_spread.py``: penalties 0, 1 and 3 within 2 goals of
+        216).
     heuristic
         ``"admissible"`` (c_min x octile distance: searches are optimal) or ``"paper"``
         (plain octile distance, inadmissible once flow makes moves cheaper than their
@@ -102,7 +106,7 @@ class CostParams:
     c_min: PositiveShare = 0.2
     unobserved_penalty: NonNegativeOrInf = 1.0
     live_prior: Positive = 5.0
-    localizability_penalty: NonNegative = 0.0
+    localizability_penalty: NonNegative = 1.0
     localizability_rate: Positive = 1.0
     heuristic: str = "admissible"
 
@@ -451,7 +455,10 @@ def localizability_layer(flow_map: FlowMap, sensing_range: float) -> NDArray[np.
     counting only cells with modes (a movement there is one the flow model can match).
     Cells never watched, or with unknown coverage, add nothing; walls and people hiding
     each other are not modelled."""
-    watched = np.nan_to_num(flow_map.coverage, nan=0.0)
+    coverage = flow_map.coverage
+    watched = (
+        np.zeros(flow_map.grid.shape) if coverage is None else np.nan_to_num(coverage, nan=0.0)
+    )
     has_modes = ~np.all(np.isnan(flow_map.mode_angle), axis=2)
     rate = np.where(
         (watched > 0) & has_modes, flow_map.cell_count / np.where(watched > 0, watched, 1.0), 0.0
