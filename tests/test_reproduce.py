@@ -212,9 +212,12 @@ def test_bad_runner_arguments(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         ReproduceConfig(scenes=("atlantis",))
     with pytest.raises(InputError, match="scenes: expected distinct names"):
         ReproduceConfig(scenes=("fountain", "fountain"))
+    with pytest.raises(InputError, match="navigation_maps"):
+        ReproduceConfig(navigation_maps=0)
     for args, message in (
         (["--scenes", "atlantis"], "--scenes: expected a comma-separated list"),
         (["--workers", "0"], "--workers: expected at least 1"),
+        (["--navigation-maps", "0"], "--navigation-maps: expected at least 1"),
     ):
         res = crowdmap("reproduce", "--quick", "--out", tmp_path / "cli", *args)
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr
