@@ -403,3 +403,13 @@ def test_only_a_crowd_localized_robot_plans_for_localizability() -> None:
     assert crowd.localizability is not None and not crowd.localizability.any()
     for name in ("amcl", "ground-truth", None):
         assert scene_costmap(scene, fm, FAST, name).localizability is None
+    # nothing mapped, so every move of the crowd-localized robot pays the whole penalty
+    amcl_costmap = scene_costmap(scene, fm, FAST, "amcl")
+    amcl = amcl_costmap.move_costs()
+    free = np.isfinite(amcl)
+    paid = np.where(free, crowd.move_costs(), 0.0) - np.where(free, amcl, 0.0)
+    _, length = crowd._steps()
+    expected = FAST.cost.localizability_penalty * np.broadcast_to(length, amcl.shape)
+    assert free.any() and np.allclose(paid[free], expected[free])
+    # A* shortest plans on distance alone, whatever the localizer
+    assert np.array_equal(crowd.move_costs(flow=False), amcl_costmap.move_costs(flow=False))

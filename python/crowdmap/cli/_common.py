@@ -11,6 +11,7 @@ import typer
 from tqdm import tqdm
 
 from crowdmap.errors import InputError
+from crowdmap.experiments import MAPPING_PLANNERS
 from crowdmap.sim.scene import Scene, load_scene
 
 SceneArg = Annotated[
@@ -38,6 +39,8 @@ MappingPlannersOpt = Annotated[
         "mapping run drives (see NavigationConfig.mapping_planners).",
     ),
 ]
+#: `MappingPlannersOpt`'s default: the navigation experiment's.
+DEFAULT_MAPPING_PLANNERS = ",".join(MAPPING_PLANNERS)
 
 MappingDurationOpt = Annotated[
     float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")

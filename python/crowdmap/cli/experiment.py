@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from crowdmap._files import check_writable, write_text
 from crowdmap.cli._common import (
+    DEFAULT_MAPPING_PLANNERS,
     JsonOpt,
     MappingDurationOpt,
     MappingPlannersOpt,
@@ -218,7 +219,7 @@ def navigation_command(
             "(NavigationConfig.mapping_planners).",
         ),
     ] = MAPPING_DURATION,
-    mapping_planners: MappingPlannersOpt = "astar-social,astar-shortest",
+    mapping_planners: MappingPlannersOpt = DEFAULT_MAPPING_PLANNERS,
     seed: Annotated[int, typer.Option("--seed", min=0, help="First crowd seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"

@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from crowdmap.cli._common import MappingPlannersOpt, parse_names
+from crowdmap.cli._common import DEFAULT_MAPPING_PLANNERS, MappingPlannersOpt, parse_names
 from crowdmap.errors import InputError
 
 
@@ -53,7 +53,7 @@ def reproduce_command(
             show_default=False,
         ),
     ] = None,
-    mapping_planners: MappingPlannersOpt = "astar-social,astar-shortest",
+    mapping_planners: MappingPlannersOpt = DEFAULT_MAPPING_PLANNERS,
     navigation_maps: Annotated[
         int | None,
         typer.Option(

@@ -4,3 +4,6 @@
 #: map covers the part of the patrol a localization run drives through even when the
 #: crowd slowed the mapping robot down (see the README's mapping experiment).
 MAPPING_DURATION = 600.0
+#: The planners whose loops through the tasks the navigation map's mapping run drives by
+#: default: the A* (social) loop, then the shortest (see `navigation.navigation_route`).
+MAPPING_PLANNERS = ("astar-social", "astar-shortest")

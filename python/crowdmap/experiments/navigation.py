@@ -54,7 +54,7 @@ from crowdmap._config import (
 from crowdmap._extras import require
 from crowdmap._files import save_figure
 from crowdmap.errors import InputError, SimulationError
-from crowdmap.experiments import MAPPING_DURATION
+from crowdmap.experiments import MAPPING_DURATION, MAPPING_PLANNERS
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.flowmap import FlowMap
@@ -198,7 +198,7 @@ class NavigationConfig:
     timeout_per_metre: Positive = 4.0
     min_timeout: Positive = 60.0
     mapping_duration: Positive = MAPPING_DURATION
-    mapping_planners: tuple[str, ...] = ("astar-social", "astar-shortest")
+    mapping_planners: tuple[str, ...] = MAPPING_PLANNERS
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 

@@ -76,8 +76,8 @@ class ReproduceConfig:
     navigation_maps
         Navigation maps per scene, each from its own mapping run (mapping seeds
         ``seed + 1000`` on); run i drives on map ``i % navigation_maps``, so Table 2's
-        cells average over maps as well as crowds (one mapping run moves CrowdLocalizer's
-        success by up to half its runs, ``benchmarks/map_seed_spread.py``).
+        cells average over maps as well as crowds (how much one map decides a cell:
+        ``benchmarks/map_seed_spread.py``).
     data
         Recordings (ETH/UCY scene folders or obsmat files) for the real-crowd results.
     """

@@ -92,9 +92,8 @@ class CostParams:
         `localizability_rate` mapped movements per second in sensing range (see the
         module docstring); a penalty of 0 turns it off. The penalty weighs as much as
         `unobserved_penalty` (nothing to localize by costs as much as nothing seen); the
-        rate is one moving person in range. Both were checked, not chosen, on tuning
-        seeds (``benchmarks/map_seed_spread.py``: penalties 0, 1 and 3 within 2 goals of
-        216).
+        rate is one moving person in range. Both were set for these reasons and checked
+        on tuning seeds with ``benchmarks/map_seed_spread.py`` (see the README).
     heuristic
         ``"admissible"`` (c_min x octile distance: searches are optimal) or ``"paper"``
         (plain octile distance, inadmissible once flow makes moves cheaper than their
