@@ -21,7 +21,13 @@ from crowdmap.experiments.navigation import NavigationConfig
 from crowdmap.experiments.report import write_report
 from crowdmap.experiments.runner import run_sweep
 from crowdmap.experiments.store import ResultStore
-from crowdmap.experiments.sweep import Episode, ReproduceConfig, map_for, run_episode
+from crowdmap.experiments.sweep import (
+    Episode,
+    ReproduceConfig,
+    map_for,
+    run_episode,
+    task_count,
+)
 from crowdmap.localization.localizer import FilterConfig
 
 #: A sweep of seconds: one scene, short episodes, and a replay of a missing recording
@@ -147,7 +153,7 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     by_map = [r for r in rows if "/" in r[1] and len(r) == 4]
     assert "| map 1000 | map 1001 |" in report
     assert [(r[2].split("/")[1], r[3].split("/")[1]) for r in by_map] == [("2", "1 |")]
-    assert "2 per scene (mapping seeds 1000-1001; run i on map i mod 2)" in report
+    assert "mapping seeds 1000-1001; the k-th run of task t on map (t + k) mod 2)" in report
     for r in table2:  # the arrivals by estimate add the off-goal stops to the successes
         off_goal = int(r[13])
         assert float(r[6]) == pytest.approx(float(r[3]) + off_goal / int(r[2]), abs=0.006)
@@ -214,6 +220,7 @@ def test_bad_runner_arguments(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         ReproduceConfig(scenes=("fountain", "fountain"))
     with pytest.raises(InputError, match="navigation_maps"):
         ReproduceConfig(navigation_maps=0)
+
     for args, message in (
         (["--scenes", "atlantis"], "--scenes: expected a comma-separated list"),
         (["--workers", "0"], "--workers: expected at least 1"),
@@ -223,6 +230,22 @@ def test_bad_runner_arguments(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr
     res = crowdmap("reproduce", "--backend", "dask", "--out", tmp_path / "cli")
     assert res.returncode == 2 and "dask" in res.stderr
+
+
+def test_every_task_meets_every_navigation_map() -> None:
+    # the canteen has 3 tasks: with run i on map i mod 3, task t would meet map t only
+    config = ReproduceConfig(scenes=("canteen",), navigation_runs=18, navigation_maps=3)
+    tasks = task_count("canteen")
+    assert tasks == 3
+    pairs = [(i % tasks, config.navigation_map("canteen", i)) for i in range(18)]
+    assert sorted(set(pairs)) == [(t, m) for t in range(3) for m in range(3)]
+    assert all(pairs.count(p) == 2 for p in set(pairs))
+    assert [config.navigation_map("canteen", i) for i in range(4)] == [0, 1, 2, 1]
+    assert config.navigation_map_seed("canteen", 3) == 1001
+    # only the maps some run drives on are built
+    few = ReproduceConfig(scenes=("canteen",), navigation_runs=1, navigation_maps=3)
+    maps = [e for e in few.episodes() if e.kind == "mapping" and e.method == "tasks"]
+    assert [e.seed for e in maps] == [1000]
 
 
 def test_replay_episode_on_a_real_recording(eth_ucy_scene) -> None:

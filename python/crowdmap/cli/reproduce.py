@@ -58,8 +58,8 @@ def reproduce_command(
         int | None,
         typer.Option(
             "--navigation-maps",
-            help="Navigation maps per scene, each from its own mapping run; run i drives "
-            "on map i mod N (default 3, 2 with --quick).",
+            help="Navigation maps per scene, each from its own mapping run; the k-th run "
+            "of task t drives on map (t + k) mod N (default 3, 2 with --quick).",
             show_default=False,
         ),
     ] = None,

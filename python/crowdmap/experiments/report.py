@@ -122,7 +122,8 @@ def _setup(config: ReproduceConfig) -> list[str]:
         f"{config.localization.duration:g} s, {config.localization.filter.n_particles} "
         "particles |",
         f"| navigation maps | - | {config.navigation_maps} per scene (mapping seeds "
-        f"{_seed_range(config)}; run i on map i mod {config.navigation_maps}), "
+        f"{_seed_range(config)}; the k-th run of task t on map (t + k) mod "
+        f"{config.navigation_maps}), "
         f"{nav.mapping_duration:g} s per loop through the tasks, "
         f"loops of {', '.join(nav.mapping_planners)} |",
         f"| navigation runs | 50 per scene | {config.navigation_runs} per combination, "
@@ -137,8 +138,8 @@ def _setup(config: ReproduceConfig) -> list[str]:
 
 
 def _seed_range(config: ReproduceConfig) -> str:
-    first = config.navigation_map_seed(0)
-    last = config.navigation_map_seed(config.navigation_maps - 1)
+    first = config.seed + 1000
+    last = first + config.navigation_maps - 1
     return f"{first}" if first == last else f"{first}-{last}"
 
 

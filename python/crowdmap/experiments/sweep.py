@@ -8,8 +8,10 @@ any machine computes the same record. Kinds:
   ``seed + 1000``), whose robot map the scene's localization episodes use, and, when
   there are navigation runs, ``navigation_maps`` mapping runs along the planners' paths
   through the scene's tasks (method ``"tasks"``, seeds ``seed + 1000`` on,
-  `crowdmap.experiments.navigation.navigation_route`); navigation run i uses map
-  ``i % navigation_maps`` (`map_for`);
+  `crowdmap.experiments.navigation.navigation_route`); navigation run i takes task
+  ``t = i % tasks`` for the ``k = i // tasks``-th time and drives on map
+  ``(t + k) % navigation_maps`` (`ReproduceConfig.navigation_map`, `map_for`), so every
+  task meets every map;
 - ``localization`` (per scene and seed): the four localizers on one patrol (Table 1);
 - ``navigation`` (per scene, ``localizer/planner`` and run): one run to a task (Table 2);
 - ``replay`` (per recording given with ``data``): held-out map quality and replay
@@ -22,6 +24,7 @@ import hashlib
 import json
 import tempfile
 from dataclasses import asdict, dataclass, field
+from functools import cache
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -61,7 +64,7 @@ class ReproduceConfig:
     seed
         Base seed: mapping uses ``seed + 1000``, localization seeds ``seed .. seed + n - 1``,
         navigation run i crowd seed ``seed + i`` and the navigation map of mapping seed
-        ``seed + 1000 + i % navigation_maps``.
+        ``seed + 1000 + navigation_map(scene, i)``.
     mapping
         The mapping experiment (the mapping table and the patrol map that localization
         uses); its ``route`` must be None (the scene's patrol).
@@ -75,8 +78,9 @@ class ReproduceConfig:
         row; the paper's are ``amcl`` and ``crowd``).
     navigation_maps
         Navigation maps per scene, each from its own mapping run (mapping seeds
-        ``seed + 1000`` on); run i drives on map ``i % navigation_maps``, so Table 2's
-        cells average over maps as well as crowds (how much one map decides a cell:
+        ``seed + 1000`` on); the runs of each task rotate through them
+        (`navigation_map`), so Table 2's cells average over maps as well as crowds and
+        no task is driven on one map only (how much one map decides a cell:
         ``benchmarks/map_seed_spread.py``).
     data
         Recordings (ETH/UCY scene folders or obsmat files) for the real-crowd results.
@@ -152,12 +156,16 @@ class ReproduceConfig:
         and combination before run i + 1), so that a sweep stopped early holds the same
         number of runs, give or take one, in every cell of Table 2."""
         out = [Episode("mapping", s, "", self.seed + 1000) for s in self.scenes]
-        if self.navigation_runs:
-            out += [
-                Episode("mapping", s, TASK_MAP, self.navigation_map_seed(j))
-                for j in range(min(self.navigation_maps, self.navigation_runs))
-                for s in self.scenes
-            ]
+        used = {
+            s: sorted({self.navigation_map(s, i) for i in range(self.navigation_runs)})
+            for s in self.scenes
+        }
+        out += [
+            Episode("mapping", s, TASK_MAP, self.seed + 1000 + j)
+            for j in range(self.navigation_maps)
+            for s in self.scenes
+            if j in used[s]
+        ]
         for path in self.data:
             out.append(Episode("replay", recording_name(path), path, self.seed))
         for s in self.scenes:
@@ -170,9 +178,24 @@ class ReproduceConfig:
                         out.append(Episode("navigation", s, f"{loc}/{plan}", self.seed + i, i))
         return out
 
-    def navigation_map_seed(self, run: int) -> int:
+    def navigation_map(self, scene: str, run: int) -> int:
+        """Which of the scene's navigation maps (0 .. navigation_maps - 1) run `run`
+        drives on: run i takes task ``t = i % tasks`` for the ``k = i // tasks``-th time
+        and map ``(t + k) % navigation_maps``, a Latin square, so every task meets every
+        map, in turn, and consecutive runs use different maps."""
+        tasks = task_count(scene)
+        return (run % tasks + run // tasks) % self.navigation_maps
+
+    def navigation_map_seed(self, scene: str, run: int) -> int:
         """The mapping seed of the navigation map that navigation run `run` drives on."""
-        return self.seed + 1000 + run % self.navigation_maps
+        return self.seed + 1000 + self.navigation_map(scene, run)
+
+
+@cache
+def task_count(scene: str) -> int:
+    """How many robot tasks the built-in scene `scene` has (navigation run i takes task
+    ``i % task_count(scene)``)."""
+    return len(load_scene(scene).robot.tasks)
 
 
 def recording_name(path: str) -> str:
@@ -264,13 +287,11 @@ def run_episode(
         return record, None
     if episode.kind == "navigation":
         loc, plan = episode.method.split("/")
-        tasks = len(scene.robot.tasks)
-        trip = run_navigation(
-            scene, flow_map, loc, plan, episode.run % tasks, episode.seed, config.navigation
-        )
+        task = episode.run % task_count(episode.scene)
+        trip = run_navigation(scene, flow_map, loc, plan, task, episode.seed, config.navigation)
         return {
             **trip.record(with_paths=True),
-            "map_seed": config.navigation_map_seed(episode.run),
+            "map_seed": config.navigation_map_seed(episode.scene, episode.run),
         }, None
     raise InputError(f"episode kind: expected one of {', '.join(KINDS)}, got {episode.kind!r}")
 
@@ -278,7 +299,7 @@ def run_episode(
 def map_for(config: ReproduceConfig, episode: Episode) -> tuple[str, str, int]:
     """The (scene, method, seed) of the mapping episode whose map `episode` needs."""
     if episode.kind == "navigation":
-        return (episode.scene, TASK_MAP, config.navigation_map_seed(episode.run))
+        return (episode.scene, TASK_MAP, config.navigation_map_seed(episode.scene, episode.run))
     return (episode.scene, "", config.seed + 1000)
 
 
