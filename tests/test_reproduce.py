@@ -277,3 +277,23 @@ def test_a_package_upgrade_is_a_different_configuration(
     assert TINY.as_dict()["versions"]["navground"] == "0.0.1"
     with pytest.raises(InputError, match=r"different configuration \(versions.navground"):
         ResultStore(db, TINY.hash, TINY.to_json())
+
+
+def test_progress_estimates_the_time_left_per_kind_of_episode() -> None:
+    from collections import Counter
+
+    from crowdmap.experiments.runner import _Progress
+
+    lines: list[str] = []
+    bar = _Progress(7, 0, Counter(mapping=2, navigation=5), 2, lines.append)
+    bar.update("mapping", ok=True, wall=600.0)
+    # one mapping episode of 10 min left, on 2 workers; navigation not timed yet
+    assert bar.eta() == (300.0, ["navigation"])
+    bar.update("mapping", ok=True, wall=600.0)
+    bar.update("navigation", ok=True, wall=6.0)
+    bar.update("navigation", ok=False, wall=2.0)
+    bar.update("navigation", ok=False)  # never ran (no map): not timed
+    assert bar.eta() == (2 * 4.0 / 2, [])
+    bar.close()
+    assert lines[-1].startswith("[5/7] mapping 2, navigation 3, errors 2;")
+    assert lines[-1].endswith("about 0.1 min left")

@@ -185,7 +185,9 @@ def run_sweep(
     done = store.done()
     episodes = [e for e in config.episodes() if e.key not in done]
     by_key = {e.key: e for e in episodes}
-    bar = _Progress(len(config.episodes()), len(done), progress)
+    bar = _Progress(
+        len(config.episodes()), len(done), Counter(e.kind for e in episodes), n, progress
+    )
     runner = (_Local if backend == "local" else _Ray)(n) if episodes else None
     try:
         for stage in (("mapping",), ("localization", "navigation", "replay")):
@@ -220,7 +222,7 @@ def run_sweep(
             for key, status, record, error, blob, wall in runner.run(jobs, config):
                 e = by_key[key]
                 store.add(key, e.kind, e.scene, e.method, e.seed, status, record, error, blob, wall)
-                bar.update(e.kind, ok=status == "ok")
+                bar.update(e.kind, ok=status == "ok", wall=wall)
     except KeyboardInterrupt:
         raise SweepInterrupted(
             "interrupted; finished episodes are saved, run the same command again to resume"
@@ -233,43 +235,88 @@ def run_sweep(
 
 
 class _Progress:
-    """One bar with ETA on a terminal; otherwise a status line every 30 s (and at the end)."""
+    """One bar on a terminal; otherwise a status line every 30 s (and at the end).
 
-    def __init__(self, total: int, done: int, lines: Callable[[str], None] | None) -> None:
-        self.total, self.done, self.lines = total, done, lines
+    The time left is estimated per kind of episode, since a mapping episode takes minutes
+    and a navigation run seconds: each kind's remaining episodes times its mean wall time
+    so far, divided by the workers. While a kind still to come has not been timed, the line
+    names it instead of guessing.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        done: int,
+        pending: Counter[str],
+        workers: int,
+        lines: Callable[[str], None] | None,
+    ) -> None:
+        self.total, self.done, self.workers, self.lines = total, done, workers, lines
+        self.pending = Counter(pending)  # kind -> episodes not yet finished
         self.counts: Counter[str] = Counter()
+        self.walls: dict[str, float] = {}  # kind -> wall seconds of its timed episodes
+        self.timed: Counter[str] = Counter()
         self.errors = 0
         self.start = time.monotonic()
         self.last = self.start
         self.fresh = 0
         tty = lines is not None and sys.stderr.isatty()
         self.bar = (
-            tqdm(total=total, initial=done, desc="reproduce", unit="episode") if tty else None
+            tqdm(
+                total=total,
+                initial=done,
+                desc="reproduce",
+                unit="episode",
+                # tqdm's own estimate assumes episodes of one length; ours is in the postfix
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
+            )
+            if tty
+            else None
         )
 
     def _status(self) -> str:
         parts = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
         return f"{parts}, errors {self.errors}" if parts else f"errors {self.errors}"
 
-    def update(self, kind: str, ok: bool) -> None:
+    def eta(self) -> tuple[float, list[str]]:
+        """Seconds left for the kinds already timed, and the kinds still to come that are
+        not (their time is not in the estimate)."""
+        untimed = sorted(k for k, n in self.pending.items() if n and not self.timed[k])
+        left = sum(
+            n * self.walls[k] / self.timed[k] for k, n in self.pending.items() if self.timed[k]
+        )
+        return left / self.workers, untimed
+
+    def update(self, kind: str, ok: bool, wall: float | None = None) -> None:
+        """Count one finished episode of `kind`; `wall` is its wall time, s (None for an
+        episode that did not run)."""
         self.done += 1
         self.fresh += 1
         self.counts[kind] += 1
+        self.pending[kind] -= 1
         self.errors += not ok
+        if wall is not None:
+            self.walls[kind] = self.walls.get(kind, 0.0) + wall
+            self.timed[kind] += 1
         if self.bar is not None:
-            self.bar.set_postfix_str(self._status())
+            self.bar.set_postfix_str(f"{self._status()}; {self._left()}")
             self.bar.update(1)
         elif self.lines is not None and time.monotonic() - self.last >= 30:
             self.last = time.monotonic()
             self.lines(self._line())
 
+    def _left(self) -> str:
+        seconds, untimed = self.eta()
+        if not untimed:
+            return f"about {seconds / 60:.1f} min left"
+        later = ", ".join(f"{self.pending[k]} {k}" for k in untimed)
+        return f"about {seconds / 60:.1f} min left, and {later} episodes not yet timed"
+
     def _line(self) -> str:
         elapsed = time.monotonic() - self.start
-        left = self.total - self.done
-        eta = elapsed / self.fresh * left if self.fresh else float("nan")
         return (
             f"[{self.done}/{self.total}] {self._status()}; {elapsed / 60:.1f} min elapsed, "
-            f"about {eta / 60:.1f} min left"
+            f"{self._left()}"
         )
 
     def close(self) -> None:
