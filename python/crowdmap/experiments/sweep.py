@@ -181,8 +181,8 @@ class ReproduceConfig:
     def navigation_map(self, scene: str, run: int) -> int:
         """Which of the scene's navigation maps (0 .. navigation_maps - 1) run `run`
         drives on: run i takes task ``t = i % tasks`` for the ``k = i // tasks``-th time
-        and map ``(t + k) % navigation_maps`` (k from 0), a Latin square: every task meets
-        every map in turn, and the runs of one repetition of the tasks use different maps."""
+        and map ``(t + k) % navigation_maps`` (k from 0), so every task meets every map
+        in turn."""
         tasks = task_count(scene)
         return (run % tasks + run // tasks) % self.navigation_maps
 
