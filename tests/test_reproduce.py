@@ -147,13 +147,17 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     assert "| fountain | ground-truth/astar-shortest | 3 |" in report
     assert "[3.470]" in report  # the paper's Table 1 value beside ours
     rows = [r.split(" | ") for r in report.splitlines() if r.startswith("| fountain | ")]
-    table2 = [r for r in rows if "/" in r[1] and len(r) > 4]  # localizer/planner rows
+    table2 = [r for r in rows if "/" in r[1] and len(r) > 5]  # localizer/planner rows
     assert table2 and "| by estimate |" in report
     # successes per navigation map: runs 0 and 2 on map 1000, run 1 on map 1001
     by_map = [r for r in rows if "/" in r[1] and len(r) == 4]
     assert "| map 1000 | map 1001 |" in report
     assert [(r[2].split("/")[1], r[3].split("/")[1]) for r in by_map] == [("2", "1 |")]
     assert "mapping seeds 1000-1001; the k-th run of task t on map (t + k) mod 2)" in report
+    # and per task: one run of each of tasks 0, 1 and 2
+    assert "| task 0 | task 1 | task 2 |" in report
+    by_task = [r for r in rows if "/" in r[1] and len(r) == 5]
+    assert [[c.strip(" |").split("/")[1] for c in r[2:]] for r in by_task] == [["1", "1", "1"]]
     for r in table2:  # the arrivals by estimate add the off-goal stops to the successes
         off_goal = int(r[13])
         assert float(r[6]) == pytest.approx(float(r[3]) + off_goal / int(r[2]), abs=0.006)

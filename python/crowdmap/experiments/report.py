@@ -312,25 +312,41 @@ def _navigation(
 
 
 def _by_map(eps: list[StoredEpisode]) -> list[str]:
-    """Successes per navigation map (runs' ``map_seed``), when there are several."""
-    seeds = sorted({e.record["map_seed"] for e in eps if "map_seed" in e.record})
-    if len(seeds) < 2:
+    """Successes per navigation map (runs' ``map_seed``) and per task, when a scene has
+    several."""
+    return _successes_by(
+        eps,
+        "map_seed",
+        "map",
+        "Successes / runs per navigation map (mapping seed): how much the one map a robot "
+        "builds decides a cell.",
+    ) + _successes_by(
+        eps,
+        "task",
+        "task",
+        "Successes / runs per task (the scene's start and goal pairs, from 0).",
+    )
+
+
+def _successes_by(eps: list[StoredEpisode], field: str, label: str, title: str) -> list[str]:
+    """A table of each cell's successes / runs per value of the records' `field`, when
+    some scene has more than one value."""
+    cells: dict[tuple[str, str], dict[int, list[bool]]] = defaultdict(lambda: defaultdict(list))
+    for e in eps:
+        if field in e.record:
+            cells[(e.scene, e.method)][e.record[field]].append(bool(e.record["success"]))
+    values = sorted({v for runs in cells.values() for v in runs})
+    if not any(len(runs) > 1 for runs in cells.values()):
         return []
     lines = [
         "",
-        "Successes / runs per navigation map (mapping seed): how much the one map a robot "
-        "builds decides a cell.",
+        title,
         "",
-        "| scene | localizer/planner | " + " | ".join(f"map {m}" for m in seeds) + " |",
-        "|---|---|" + "---|" * len(seeds),
+        "| scene | localizer/planner | " + " | ".join(f"{label} {v}" for v in values) + " |",
+        "|---|---|" + "---|" * len(values),
     ]
-    cells: dict[tuple[str, str], dict[int, list[bool]]] = defaultdict(lambda: defaultdict(list))
-    for e in eps:
-        r = e.record
-        if "map_seed" in r:
-            cells[(e.scene, e.method)][r["map_seed"]].append(bool(r["success"]))
     for (scene, method), runs in sorted(cells.items()):
-        row = " | ".join(f"{sum(runs[m])}/{len(runs[m])}" for m in seeds)
+        row = " | ".join(f"{sum(runs[v])}/{len(runs[v])}" if v in runs else "-" for v in values)
         lines.append(f"| {scene} | {method} | {row} |")
     return lines
 
