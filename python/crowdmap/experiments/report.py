@@ -305,13 +305,13 @@ def _navigation(
     save_figure(
         plot_ca_actions(out, "collision-avoidance actions"), figures / "ca_actions.png", dpi=110
     )
-    lines += _by_map(eps)
+    lines += _by_map_and_task(eps)
     lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
     return [*lines, ""], out
 
 
-def _by_map(eps: list[StoredEpisode]) -> list[str]:
+def _by_map_and_task(eps: list[StoredEpisode]) -> list[str]:
     """Successes per navigation map (runs' ``map_seed``) and per task, when a scene has
     several."""
     return _successes_by(
