@@ -138,8 +138,8 @@ def _setup(config: ReproduceConfig) -> list[str]:
 
 
 def _seed_range(config: ReproduceConfig) -> str:
-    first = config.seed + 1000
-    last = first + config.navigation_maps - 1
+    seeds = config.navigation_map_seeds
+    first, last = seeds[0], seeds[-1]
     return f"{first}" if first == last else f"{first}-{last}"
 
 

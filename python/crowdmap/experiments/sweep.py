@@ -161,8 +161,8 @@ class ReproduceConfig:
             for s in self.scenes
         }
         out += [
-            Episode("mapping", s, TASK_MAP, self.seed + 1000 + j)
-            for j in range(self.navigation_maps)
+            Episode("mapping", s, TASK_MAP, map_seed)
+            for j, map_seed in enumerate(self.navigation_map_seeds)
             for s in self.scenes
             if j in used[s]
         ]
@@ -188,7 +188,12 @@ class ReproduceConfig:
 
     def navigation_map_seed(self, scene: str, run: int) -> int:
         """The mapping seed of the navigation map that navigation run `run` drives on."""
-        return self.seed + 1000 + self.navigation_map(scene, run)
+        return self.navigation_map_seeds[self.navigation_map(scene, run)]
+
+    @property
+    def navigation_map_seeds(self) -> tuple[int, ...]:
+        """The mapping seeds of the navigation maps, map j's at index j."""
+        return tuple(self.seed + 1000 + j for j in range(self.navigation_maps))
 
 
 @cache
