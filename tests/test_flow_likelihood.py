@@ -50,9 +50,10 @@ def reference(model: FlowMatchingModel, poses: np.ndarray, obs: np.ndarray) -> n
     return term.sum(axis=1) * model.effective_count(obs) / obs.shape[0]
 
 
-def test_kernel_equals_the_numpy_formula_on_random_poses():
+@pytest.mark.parametrize("presence", [False, True])
+def test_kernel_equals_the_numpy_formula_on_random_poses(presence: bool):
     fm = corridor_map()
-    model = FlowMatchingModel(fm)
+    model = FlowMatchingModel(fm, presence=presence)
     rng = np.random.default_rng(1)
     poses = np.column_stack(
         (rng.uniform(-3, 13, 3000), rng.uniform(-3, 9, 3000), rng.uniform(-np.pi, np.pi, 3000))
@@ -166,10 +167,35 @@ def test_watched_empty_cell_scores_lower_than_never_watched():
     obs = np.array([[0.0, 0.0, 1.0, 0.0]])
     poses = [[0.5, 0.5, 0.0], [1.5, 0.5, 0.0], [2.5, 0.5, 0.0], [9.0, 0.5, 0.0]]
     for unwatched in (0.0, -1.0):  # neutral, and the default
-        model = FlowMatchingModel(fm, unwatched=unwatched, persistence=1.0)
+        model = FlowMatchingModel(fm, presence=True, unwatched=unwatched, persistence=1.0)
         busy, empty, unseen, off = model.log_likelihood(poses, obs)
         assert empty < unseen == off == unwatched < busy
         assert empty >= np.log(model.floor)  # low but finite
+    # without the presence ratio (the default) a watched cell without modes is neutral
+    busy, empty, unseen, off = FlowMatchingModel(fm, persistence=1.0).log_likelihood(poses, obs)
+    assert unseen == off == -1.0 < empty == 0.0 < busy
+
+
+def test_by_default_the_score_does_not_count_heads():
+    # the same modes with other counts and watch times: the default scores them alike,
+    # the presence ratio does not
+    fm = corridor_map()
+    rng = np.random.default_rng(7)
+    busier = dataclasses.replace(
+        fm,
+        cell_count=fm.cell_count * rng.integers(1, 5, fm.cell_count.shape),
+        coverage=fm.coverage * rng.uniform(0.5, 2.0, fm.coverage.shape),
+    )
+    poses = np.column_stack(
+        (rng.uniform(0, 10, 200), rng.uniform(0, 6, 200), rng.uniform(-np.pi, np.pi, 200))
+    )
+    obs = np.column_stack(
+        (rng.uniform(-2, 2, (15, 2)), rng.uniform(0.3, 2.0, 15), rng.uniform(-np.pi, np.pi, 15))
+    )
+    plain = [FlowMatchingModel(m).log_likelihood(poses, obs) for m in (fm, busier)]
+    np.testing.assert_array_equal(plain[0], plain[1])
+    counted = [FlowMatchingModel(m, presence=True).log_likelihood(poses, obs) for m in (fm, busier)]
+    assert np.max(np.abs(counted[0] - counted[1])) > 0.1
 
 
 def test_format_1_maps_count_cells_with_observations_as_watched():

@@ -22,16 +22,27 @@ x_p + R(theta_p) (x, y), direction phi = theta + theta_p. Three scores, chosen b
   von Mises x truncated-normal mixture, or p_ref in a watched cell without modes), p_ref
   the fallback (uniform direction x the map-wide speed distribution,
   `FlowMap.reference_log_density`), eps = ``floor`` the robust floor (an odd pedestrian
-  costs a particle at most log(eps)), and rho_c the presence ratio:
-  rho_c = (n_c + a) / (E_c + a), with n_c = cell_count, a = ``presence_prior``
+  costs a particle at most log(eps)), and rho_c = 1 by default: a movement is scored by
+  how its speed and direction fit the cell it starts in, given that someone walked
+  there. With ``presence=True``, rho_c is the presence ratio, which also scores how many
+  people the map expects in the cell. It is off by default because a robot's own map
+  measures that badly: its tracker completes a movement only when it sees the person for
+  the whole window, which it does far more often close by and with few people in the way,
+  so the rate a cell records (movements per second it was in range) follows the robot's
+  mapping route and the crowd's occlusion as much as the crowd.
+  ``benchmarks/presence_bias.py`` compares it with the rate of every pedestrian in the
+  same mapping run: the ratio falls with the cell's distance from the route and with the
+  crowd's density (see the README, "A flow model that does not count heads"). The
+  presence ratio is rho_c = (n_c + a) / (E_c + a), with n_c = cell_count, a = ``presence_prior``
   pseudo-observations and E_c the count the cell would have at the map-wide rate:
   E_c = lambda T_c for a cell watched T_c > 0 seconds (lambda = sum n / sum T over such
   cells), E_c = n_c (rho = 1) for a cell with observations but no recorded watch time,
   and with unknown coverage E_c = the mean n_c over cells with observations (all assumed
-  watched equally long). A cell watched long with nobody in it scores log(eps + (1 - eps)
-  a / (E_c + a)) < 0, low but finite; a busy cell scores more than a quiet one. Movements
-  slower than ``min_speed`` (the mapper's; their direction is noise and the modes never
-  saw them) are scored by presence only: p_c = p_ref.
+  watched equally long). With it, a cell watched long with nobody in it scores log(eps +
+  (1 - eps) a / (E_c + a)) < 0, low but finite, and a busy cell more than a quiet one.
+  Movements slower than ``min_speed`` (the mapper's; their direction is noise and the
+  modes never saw them) are scored by presence only: p_c = p_ref (so by default they
+  score 0 in a watched cell).
 
   Tempering: movements of a group walking together are not independent evidence. The
   batch's movements are linked when their starts are within ``group_radius`` m and their
@@ -126,8 +137,13 @@ class FlowMatchingModel:
     empty
         Score s of a start in a cell without directions or off the map (``"calibrated"``
         and ``"paper"``; 1 would be neutral for ``"calibrated"``).
+    presence
+        ``"mixture"``: weigh each cell by the presence ratio rho_c (how many movements it
+        recorded per second watched against the map-wide rate) instead of 1 (see the
+        module docstring for why it is off by default).
     presence_prior
-        ``"mixture"``: a, pseudo-observations smoothing the presence ratio, > 0.
+        ``"mixture"``, with `presence`: a, pseudo-observations smoothing the presence
+        ratio, > 0.
     group_radius, group_speed
         ``"mixture"``: movements whose starts are within `group_radius` m and velocities
         within `group_speed` m/s are one group for n_eff (0 for either: n_eff = M).
@@ -152,6 +168,7 @@ class FlowMatchingModel:
         floor: float | None = None,
         gamma: float = 0.5,
         empty: float = 0.0,
+        presence: bool = False,
         presence_prior: float = 5.0,
         group_radius: float = 1.0,
         group_speed: float = 0.3,
@@ -185,6 +202,7 @@ class FlowMatchingModel:
         self.floor = float(floor)
         self.gamma = float(gamma)
         self.empty = float(empty)
+        self.presence = bool(presence)
         self.presence_prior = float(presence_prior)
         self.group_radius = float(group_radius)
         self.group_speed = float(group_speed)
@@ -214,10 +232,20 @@ class FlowMatchingModel:
 
     @property
     def presence_ratio(self) -> NDArray[np.float64]:
-        """rho_c per cell, shape (rows, cols); NaN where never watched (``"mixture"``)."""
+        """rho_c per cell, shape (rows, cols): the presence ratio with `presence`, else 1;
+        NaN where never watched (``"mixture"``)."""
         return self._rho
 
     def _prepare_mixture(self) -> None:
+        fm = self.flow_map
+        self._rho = self._presence_ratio() if self.presence else np.where(fm.watched, 1.0, np.nan)
+        self._presence = np.ascontiguousarray(
+            np.where(fm.watched, (1.0 - self.floor) * np.nan_to_num(self._rho), -1.0)
+        )
+        self._prepare_modes()
+
+    def _presence_ratio(self) -> NDArray[np.float64]:
+        """rho_c = (n_c + a) / (E_c + a) per watched cell, NaN elsewhere (module docstring)."""
         fm = self.flow_map
         n = fm.cell_count.astype(np.float64)
         t = _filled(fm.coverage)
@@ -230,10 +258,11 @@ class FlowMatchingModel:
             expected = np.where(timed, lam * np.where(timed, t, 0.0), n)
         else:
             expected = np.full(n.shape, float(np.mean(n[watched])) if np.any(watched) else 0.0)
-        self._rho = np.where(watched, (n + a) / (expected + a), np.nan)
-        self._presence = np.ascontiguousarray(
-            np.where(watched, (1.0 - self.floor) * np.nan_to_num(self._rho), -1.0)
-        )
+        ratio: NDArray[np.float64] = np.where(watched, (n + a) / (expected + a), np.nan)
+        return ratio
+
+    def _prepare_modes(self) -> None:
+        fm = self.flow_map
         # The modes a cell's density uses (those with a speed and a positive weight),
         # packed first, with their constant terms folded in (see src/flow.rs MixtureMode).
         w = fm.mode_weight
