@@ -29,6 +29,7 @@ from crowdmap.sim.sensors import OdometryNoise
 SCENES = {"hotel": 8.0, "zara01": 15.0, "zara02": 15.0}  # scene: MIN_WALK (m); hotel is small
 SETTINGS = {
     "mixture (default)": ReplayConfig(),
+    "mixture + presence": ReplayConfig(presence=True),
     "calibrated": ReplayConfig(score="calibrated"),
     "calibrated, empty neutral": ReplayConfig(score="calibrated", empty=1.0),
     "paper q, floor 0.2": ReplayConfig(score="paper"),

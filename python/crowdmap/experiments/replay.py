@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crowdmap._config import Finite, Positive, Share, settings
+from crowdmap._config import Finite, Flag, Positive, Share, settings
 from crowdmap.datasets.rosbag import BagRecording
 from crowdmap.errors import InputError
 from crowdmap.experiments.drive import Drive
@@ -46,6 +46,7 @@ class ReplayConfig:
     score: Literal["mixture", "calibrated", "paper"] = "mixture"
     floor: Share | None = None
     empty: Finite = 0.0
+    presence: Flag = False
     min_duration: Positive = 20.0
 
 
@@ -241,7 +242,9 @@ def _crowd_localizer(
     start_pose: NDArray[np.float64], flow_map: FlowMap, cfg: ReplayConfig, seed: int
 ) -> Localizer:
     """CrowdLocalizer started at `start_pose`, with the replay's filter and score."""
-    model = FlowMatchingModel(flow_map, score=cfg.score, floor=cfg.floor, empty=cfg.empty)
+    model = FlowMatchingModel(
+        flow_map, score=cfg.score, floor=cfg.floor, empty=cfg.empty, presence=cfg.presence
+    )
     return make_localizer(
         "crowd",
         start_pose,
