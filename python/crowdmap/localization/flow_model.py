@@ -25,11 +25,12 @@ x_p + R(theta_p) (x, y), direction phi = theta + theta_p. Three scores, chosen b
   costs a particle at most log(eps)), and rho_c = 1 by default: a movement is scored by
   how its speed and direction fit the cell it starts in, given that someone walked
   there. With ``presence=True``, rho_c is the presence ratio, which also scores how many
-  people the map expects in the cell. It is off by default because a robot's own map
-  measures that badly: its tracker completes a movement only when it sees the person for
-  the whole window, which it does far more often close by and with few people in the way,
-  so the rate a cell records (movements per second it was in range) follows the robot's
-  mapping route and the crowd's occlusion as much as the crowd.
+  people the map expects in the cell. That suits a map from a sensor that sees everyone
+  in view (a fixed camera); it is off by default because a robot's own map measures it
+  badly: its tracker completes a movement only when it sees the person for the whole
+  window, which it does more often close by and with few people in the way, so the rate
+  a cell records (movements per second it was in range) follows the robot's mapping route
+  and the crowd's occlusion as much as the crowd.
   ``benchmarks/presence_bias.py`` compares it with the rate of every pedestrian in the
   same mapping run: the ratio falls with the cell's distance from the route and with the
   crowd's density (see the README, "A flow model that does not count heads"). The
