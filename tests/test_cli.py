@@ -63,6 +63,12 @@ def test_replay_localize_notes_a_map_of_another_place_and_refuses_a_negative_fro
     own = crowdmap("replay-localize", zara01, "--map", tmp_path / "z.npz", "--from", "216")
     assert own.returncode == 0, own.stderr
     assert "note:" not in own.stderr
+    # the camera's map can also weigh cells by how busy they were: another estimate
+    args = ("replay-localize", zara01, "--map", tmp_path / "z.npz", "--from", "216", "--json")
+    plain, counted = crowdmap(*args), crowdmap(*args, "--presence")
+    assert plain.returncode == counted.returncode == 0, counted.stderr
+    rmse = [json.loads(r.stdout)["crowd"]["rmse"] for r in (plain, counted)]
+    assert np.isfinite(rmse).all() and rmse[0] != rmse[1]
     other = crowdmap("replay-localize", zara01, "--map", tmp_path / "h.npz", "--from", "216")
     assert other.returncode == 0, other.stderr
     note = other.stderr.strip().splitlines()

@@ -395,12 +395,22 @@ def replay_localize_command(
             show_default=False,
         ),
     ] = None,
+    presence: Annotated[
+        bool,
+        typer.Option(
+            "--presence",
+            metavar="",
+            help="Also weigh each cell by how many movements per second the map recorded "
+            "there (the flow model's presence ratio): for a map from a fixed camera that "
+            "sees everyone in view, not from a robot's tracker.",
+        ),
+    ] = False,
     seed: SeedOpt = 0,
     as_json: JsonOpt = False,
 ) -> None:
     """Localize a robot from the crowd alone: a virtual one walking a recorded pedestrian's
     path, or a bag's own robot on its odometry and tracked people."""
-    from crowdmap.experiments.replay import replay_bag, replay_localize
+    from crowdmap.experiments.replay import ReplayConfig, replay_bag, replay_localize
 
     bag = fmt.value == "rosbag"
     if not bag and (truth_topic is not None or start_pose is not None):
@@ -415,6 +425,7 @@ def replay_localize_command(
     if out is not None:
         check_writable(out, "--out")
     flow_map = FlowMap.load(map_path)
+    config = ReplayConfig(presence=presence)
     if bag:
         from crowdmap.datasets.rosbag import read_rosbag
 
@@ -425,7 +436,7 @@ def replay_localize_command(
                 "start pose in the map's frame"
             )
         first = float(recording.tracks.t.min())
-        result = replay_bag(recording, flow_map, start + first, pose, seed=seed)
+        result = replay_bag(recording, flow_map, start + first, pose, config, seed=seed)
     else:
         tracks = read_tracks(data, fmt.value, frame_rate, people_topic, odometry_topic)
         track_id = None if track == "auto" else int(track)
@@ -441,7 +452,7 @@ def replay_localize_command(
                 "map the crowd cannot correct the odometry",
                 err=True,
             )
-        result = replay_localize(tracks, flow_map, start + first, track_id, seed=seed)
+        result = replay_localize(tracks, flow_map, start + first, track_id, config, seed=seed)
     if out is not None:
         write_text(out, _trajectory_csv(result))
     duration = float(result.time[-1] - result.time[0])
