@@ -77,7 +77,9 @@ def main() -> None:
                 )
         edges = np.quantile(true_rate[usable], [0.0, 1 / 3, 2 / 3, 1.0])
         for j, label in enumerate(("sparse third", "middle third", "dense third")):
-            sel = usable & (true_rate >= edges[j]) & (true_rate <= edges[j + 1])
+            # each cell in one third: the upper edge belongs to the next, but for the last
+            upper = true_rate <= edges[j + 1] if j == 2 else true_rate < edges[j + 1]
+            sel = usable & (true_rate >= edges[j]) & upper
             print(
                 f"| {name} | crowd density | {label} ({edges[j]:.2f}-{edges[j + 1]:.2f} /s) "
                 f"| {int(sel.sum())} | {np.median(ratio[sel]):.2f} |"
