@@ -1,0 +1,236 @@
+"""What limits CrowdLocalizer in the fountain: the robot's own map, or the filter?
+
+Run from the repository root::
+
+    python benchmarks/fountain_map_limits.py [--seeds 100 124] [--mapping-seed 1100]
+        [--workers 2] [--variants robot birdseye ...]
+
+Every variant drives CrowdLocalizer with the three planners on the same crowd seeds (100
+to 123 by default, not the reported 0-49; task = seed mod 4, as in Table 2's turn-taking)
+and counts the goals reached (the true pose within 0.5 m of the goal, no collision) and
+the median localization RMSE. All maps come from one mapping run of ``--mapping-seed``
+with the navigation experiment's settings (both loops, 1,200 s):
+
+- ``robot``: the navigation map, the robot's own (what Table 2 drives on);
+- ``robot, twice as long``: the same loops mapped for 2,400 s;
+- ``birdseye``: every pedestrian's movements in the same mapping run (as a fixed
+  overhead camera would record them, no tracker);
+- ``birdseye on robot's cells``: the bird's-eye map kept only in the cells the robot's
+  map watched (its coverage), so the robot's map and this one differ in their modes
+  only, not in where they know anything;
+- ``birdseye in the ring``: the robot's map, with the cells of the ring (6.5 to 14.5 m
+  from the centre) from the previous map; ``birdseye off the ring``: the other way
+  round (the robot's map in the ring, the previous map elsewhere);
+- ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
+  filter (the default is 0.002).
+
+First it compares the robot's maps with the bird's-eye one in the ring (6.5 to 14.5 m
+from the fountain's centre), cell by cell: how many watched cells have one mode in both,
+how far apart the two directions are, and the ratios of their concentrations and speeds;
+and how far the bird's-eye flow turns from the ring's tangent at each radius. An empty
+seed range (``--seeds 100 100``) stops there. The runs take about 6 minutes per variant
+with 2 workers on the machine of the README.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+from crowdmap.experiments.mapping import run_mapping
+from crowdmap.experiments.navigation import (
+    NavigationConfig,
+    mapping_stage,
+    navigation_mapping_config,
+    run_navigation,
+)
+from crowdmap.flowmap import FlowMap
+from crowdmap.geometry import wrap_angle
+from crowdmap.localization.localizer import FilterConfig
+from crowdmap.sim.scene import load_scene
+
+PLANNERS = ("astar-shortest", "astar-social", "crowdplanner")
+CENTRE = np.array([25.0, 25.0])  # the fountain's centre in the built-in scene, m
+RING = (6.5, 14.5)  # the ring and its outer edge, m from the centre
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A map (one of the names `build_maps` returns) and the filter's motion noise."""
+
+    map: str
+    alpha: float = FilterConfig().alpha[0]
+
+
+VARIANTS = {
+    "robot": Variant("robot"),
+    "robot, twice as long": Variant("robot, twice as long"),
+    "birdseye": Variant("birdseye"),
+    "birdseye on robot's cells": Variant("birdseye on robot's cells"),
+    "birdseye in the ring": Variant("birdseye in the ring"),
+    "birdseye off the ring": Variant("birdseye off the ring"),
+    "alpha 0.001": Variant("robot", 0.001),
+    "alpha 0.0005": Variant("robot", 0.0005),
+}
+
+
+def on_cells(flow_map: FlowMap, watched: np.ndarray, coverage: np.ndarray | None) -> FlowMap:
+    """`flow_map` with its modes and counts cleared outside `watched` (rows, cols) and
+    the given coverage: what it knows, only where another map knows anything."""
+    gap = np.where(watched[..., None], 0.0, np.nan)
+
+    def cut(layer: np.ndarray | None) -> np.ndarray | None:
+        return None if layer is None else layer + gap
+
+    return replace(
+        flow_map,
+        mode_angle=flow_map.mode_angle + gap,
+        mode_speed=flow_map.mode_speed + gap,
+        mode_weight=flow_map.mode_weight + gap,
+        mode_count=np.where(watched[..., None], flow_map.mode_count, 0),
+        cell_count=np.where(watched, flow_map.cell_count, 0),
+        mode_kappa=cut(flow_map.mode_kappa),
+        mode_speed_std=cut(flow_map.mode_speed_std),
+        coverage=coverage,
+    )
+
+
+def mix(inside: FlowMap, outside: FlowMap, mask: np.ndarray) -> FlowMap:
+    """The cells of `inside` where `mask` (rows, cols) holds, those of `outside` elsewhere
+    (two maps on one grid)."""
+    cells = mask[..., None]
+
+    def pick(a: np.ndarray | None, b: np.ndarray | None, m: np.ndarray) -> np.ndarray:
+        assert a is not None and b is not None  # FlowMap fills every optional layer
+        return np.where(m, a, b)
+
+    return replace(
+        inside,
+        mode_angle=pick(inside.mode_angle, outside.mode_angle, cells),
+        mode_speed=pick(inside.mode_speed, outside.mode_speed, cells),
+        mode_weight=pick(inside.mode_weight, outside.mode_weight, cells),
+        mode_count=pick(inside.mode_count, outside.mode_count, cells),
+        cell_count=pick(inside.cell_count, outside.cell_count, mask),
+        mode_kappa=pick(inside.mode_kappa, outside.mode_kappa, cells),
+        mode_speed_std=pick(inside.mode_speed_std, outside.mode_speed_std, cells),
+        coverage=pick(inside.coverage, outside.coverage, mask),
+    )
+
+
+def in_ring(flow_map: FlowMap) -> np.ndarray:
+    """Cells whose centres lie in `RING` (m from `CENTRE`), shape (rows, cols)."""
+    rows, cols = np.indices(flow_map.grid.shape)
+    res, (x0, y0) = flow_map.grid.resolution, flow_map.grid.origin
+    radius = np.hypot(x0 + (cols + 0.5) * res - CENTRE[0], y0 + (rows + 0.5) * res - CENTRE[1])
+    ring: np.ndarray = (radius >= RING[0]) & (radius < RING[1])
+    return ring
+
+
+def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, FlowMap]:
+    """The maps the variants `names` need (module docstring)."""
+    scene = load_scene("fountain")
+    result = run_mapping(scene, seed, navigation_mapping_config(scene, seed, cfg))
+    robot = result.robot_map
+    maps = {"robot": robot, "birdseye": result.truth_map}
+    cut = on_cells(result.truth_map, robot.watched, robot.coverage)
+    ring = in_ring(robot)
+    maps["birdseye on robot's cells"] = cut
+    maps["birdseye in the ring"] = mix(cut, robot, ring)
+    maps["birdseye off the ring"] = mix(robot, cut, ring)
+    if "robot, twice as long" in names:
+        longer = replace(cfg, mapping_duration=2 * cfg.mapping_duration)
+        maps["robot, twice as long"] = mapping_stage(scene, seed, longer)
+    return maps
+
+
+def compare_modes(maps: dict[str, FlowMap]) -> None:
+    """Print the ring's cell-by-cell comparison of each robot map with the bird's-eye one
+    (module docstring)."""
+    bird = maps["birdseye"]
+    rows, cols = np.indices(bird.grid.shape)
+    res, (x0, y0) = bird.grid.resolution, bird.grid.origin
+    dx, dy = x0 + (cols + 0.5) * res - CENTRE[0], y0 + (rows + 0.5) * res - CENTRE[1]
+    radius = np.hypot(dx, dy)
+    ring = in_ring(bird)
+    n_bird = np.sum(~np.isnan(bird.mode_angle), axis=2)
+    print(f"ring cells ({RING[0]:g}-{RING[1]:g} m from the centre), each robot map against the")
+    print("bird's-eye one where both have one mode: direction difference (median, 90th")
+    print("percentile), concentration and speed ratio (medians), movements per cell (median)")
+    for name in ("robot", "robot, twice as long"):
+        if name not in maps:
+            continue
+        robot = maps[name]
+        watched = ring & robot.watched
+        one = watched & (np.sum(~np.isnan(robot.mode_angle), axis=2) == 1) & (n_bird == 1)
+        diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))[one]
+        kappa = (robot.mode_kappa[..., 0] / bird.mode_kappa[..., 0])[one]
+        speed = (robot.mode_speed[..., 0] / bird.mode_speed[..., 0])[one]
+        print(
+            f"  {name}: {one.sum()} of {watched.sum()} watched cells; direction "
+            f"{np.median(diff):.3f} / {np.percentile(diff, 90):.3f} rad; concentration "
+            f"x{np.median(kappa):.2f}; speed x{np.median(speed):.2f}; movements "
+            f"{np.median(robot.cell_count[watched]):.0f} (bird's-eye "
+            f"{np.median(bird.cell_count[watched]):.0f})"
+        )
+    # a counter-clockwise ring's tangent points along the angle about the centre + pi / 2
+    turn = wrap_angle(bird.mode_angle[..., 0] - np.arctan2(dy, dx) - np.pi / 2)
+    edges = np.arange(RING[0], RING[1], 1.0)
+    bands = (
+        f"{lo:g}-{lo + 1:g} m {np.nanmean(turn[(radius >= lo) & (radius < lo + 1)]):+.3f}"
+        for lo in edges
+    )
+    print("bird's-eye flow minus the counter-clockwise tangent, rad: " + ", ".join(bands))
+
+
+_MAPS: dict[str, FlowMap] = {}  # filled before the workers fork
+
+
+def drive(job: tuple[str, str, int]) -> tuple[str, str, bool, float]:
+    """One CrowdLocalizer run: (variant, planner, success, localization RMSE m)."""
+    name, planner, seed = job
+    variant = VARIANTS[name]
+    cfg = replace(NavigationConfig(), filter=FilterConfig(alpha=(variant.alpha,) * 4))
+    scene = load_scene("fountain")
+    task = seed % len(scene.robot.tasks)
+    run = run_navigation(scene, _MAPS[variant.map], "crowd", planner, task, seed, cfg)
+    return name, planner, run.success, float(run.metrics["localization_rmse"])
+
+
+def main() -> None:
+    """Build the maps, drive every variant, print the goals and median RMSE per planner."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs=2, default=(100, 124), metavar=("FROM", "TO"))
+    parser.add_argument("--mapping-seed", type=int, default=1100)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--variants", nargs="+", choices=sorted(VARIANTS), default=list(VARIANTS))
+    args = parser.parse_args()
+    names = list(dict.fromkeys(args.variants))
+    needed = {VARIANTS[n].map for n in names}
+    _MAPS.update(build_maps(args.mapping_seed, NavigationConfig(), needed | {"birdseye"}))
+    compare_modes(_MAPS)
+    seeds = range(*args.seeds)
+    if not seeds:
+        return
+    jobs = [(n, p, s) for n in names for p in PLANNERS for s in seeds]
+    goals: dict[tuple[str, str], int] = {}
+    rmse: dict[tuple[str, str], list[float]] = {}
+    with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
+        for name, planner, ok, err in pool.map(drive, jobs):
+            goals[name, planner] = goals.get((name, planner), 0) + int(ok)
+            rmse.setdefault((name, planner), []).append(err)
+    print(
+        f"fountain, CrowdLocalizer, crowd seeds {seeds.start}-{seeds.stop - 1}, "
+        f"maps from mapping seed {args.mapping_seed}: goals of {len(seeds)} "
+        "(median localization RMSE, m)"
+    )
+    print(f"{'variant':28s} " + " ".join(f"{p:>18s}" for p in PLANNERS))
+    for name in names:
+        cells = (f"{goals.get((name, p), 0):3d} ({np.median(rmse[name, p]):.2f})" for p in PLANNERS)
+        print(f"{name:28s} " + " ".join(f"{c:>18s}" for c in cells))
+
+
+if __name__ == "__main__":
+    main()
