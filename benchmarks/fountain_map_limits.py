@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python benchmarks/fountain_map_limits.py [--seeds 100 124] [--mapping-seed 1100]
-        [--workers 2] [--variants robot birdseye ...]
+        [--workers 2] [--variants robot birdseye ...] [--plot PNG]
 
 Every variant drives CrowdLocalizer with the three planners on the same crowd seeds (100
 to 123 by default, not the reported 0-49; task = seed mod 4, as in Table 2's turn-taking)
@@ -24,12 +24,14 @@ with the navigation experiment's settings (both loops, 1,200 s):
 - ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
   filter (the default is 0.002).
 
-First it compares the robot's maps with the bird's-eye one in the ring (6.5 to 14.5 m
-from the fountain's centre), cell by cell: how many watched cells have one mode in both,
-how far apart the two directions are, and the ratios of their concentrations and speeds;
-and how far the bird's-eye flow turns from the ring's tangent at each radius. An empty
-seed range (``--seeds 100 100``) stops there. The runs take about 6 minutes per variant
-with 2 workers on the machine of the README.
+First it compares each robot map with the bird's-eye one cell by cell: in the ring
+(6.5 to 14.5 m from the fountain's centre), how many watched cells have one mode in both,
+how far apart the two directions are and the ratios of their concentrations and speeds;
+off the ring, how many watched cells hold 3 movements or fewer and how far the modes'
+directions are apart; and how far the bird's-eye flow turns from the ring's tangent at
+each radius. An empty seed range (``--seeds 100 100``) stops there; ``--plot`` draws the
+directions' differences per cell. The maps take about 5 minutes, the runs 4 to 5 minutes
+per variant, with 2 workers on the machine of the README.
 """
 
 from __future__ import annotations
@@ -38,8 +40,10 @@ import argparse
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
+from crowdmap._files import save_figure
 from crowdmap.experiments.mapping import run_mapping
 from crowdmap.experiments.navigation import (
     NavigationConfig,
@@ -51,6 +55,7 @@ from crowdmap.flowmap import FlowMap
 from crowdmap.geometry import wrap_angle
 from crowdmap.localization.localizer import FilterConfig
 from crowdmap.sim.scene import load_scene
+from matplotlib.figure import Figure
 
 PLANNERS = ("astar-shortest", "astar-social", "crowdplanner")
 CENTRE = np.array([25.0, 25.0])  # the fountain's centre in the built-in scene, m
@@ -175,6 +180,16 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
             f"{np.median(robot.cell_count[watched]):.0f} (bird's-eye "
             f"{np.median(bird.cell_count[watched]):.0f})"
         )
+        off = robot.watched & ~ring
+        moded = off & ~np.isnan(robot.mode_angle[..., 0]) & ~np.isnan(bird.mode_angle[..., 0])
+        diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))[moded]
+        sparse = np.mean(robot.cell_count[off] <= 3)
+        print(
+            f"    off the ring: {off.sum()} watched cells, {sparse:.0%} with 3 movements or fewer;"
+            f" {moded.sum()} with a mode (median "
+            f"{np.median(robot.cell_count[moded]):.0f} movements), direction "
+            f"{np.median(diff):.3f} rad (median), over 0.1 rad in {np.mean(diff > 0.1):.0%}"
+        )
     # a counter-clockwise ring's tangent points along the angle about the centre + pi / 2
     turn = wrap_angle(bird.mode_angle[..., 0] - np.arctan2(dy, dx) - np.pi / 2)
     edges = np.arange(RING[0], RING[1], 1.0)
@@ -183,6 +198,33 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
         for lo in edges
     )
     print("bird's-eye flow minus the counter-clockwise tangent, rad: " + ", ".join(bands))
+
+
+def plot(maps: dict[str, FlowMap], path: Path) -> None:
+    """Per cell, the angle between each robot map's first mode and the bird's-eye map's,
+    where both have a mode, with the ring's bounds."""
+    bird = maps["birdseye"]
+    names = [n for n in ("robot", "robot, twice as long") if n in maps]
+    fig = Figure(figsize=(4.6 * len(names) + 1.2, 4.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(names)))
+    (x0, y0), (rows, cols) = bird.grid.origin, bird.grid.shape
+    extent = (x0, x0 + cols * bird.grid.resolution, y0, y0 + rows * bird.grid.resolution)
+    image = None
+    for ax, name in zip(axes, names, strict=True):
+        robot = maps[name]
+        diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))
+        image = ax.imshow(diff, origin="lower", extent=extent, vmin=0.0, vmax=0.3, cmap="magma")
+        for r in RING:
+            t = np.linspace(0.0, 2 * np.pi, 200)
+            ax.plot(CENTRE[0] + r * np.cos(t), CENTRE[1] + r * np.sin(t), "c-", linewidth=0.7)
+        per_cell = np.median(robot.cell_count[robot.watched])
+        ax.set_title(f"{name}: median {per_cell:.0f} movements per watched cell", fontsize=10)
+        ax.set_xlabel("x, m")
+        ax.set_ylabel("y, m")
+    assert image is not None
+    fig.colorbar(image, ax=list(axes), label="direction difference from the bird's-eye map, rad")
+    save_figure(fig, path, dpi=110)
+    print(f"wrote {path}")
 
 
 _MAPS: dict[str, FlowMap] = {}  # filled before the workers fork
@@ -206,11 +248,14 @@ def main() -> None:
     parser.add_argument("--mapping-seed", type=int, default=1100)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--variants", nargs="+", choices=sorted(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--plot", type=Path, metavar="PNG", help="draw the modes' differences")
     args = parser.parse_args()
     names = list(dict.fromkeys(args.variants))
     needed = {VARIANTS[n].map for n in names}
     _MAPS.update(build_maps(args.mapping_seed, NavigationConfig(), needed | {"birdseye"}))
     compare_modes(_MAPS)
+    if args.plot is not None:
+        plot(_MAPS, args.plot)
     seeds = range(*args.seeds)
     if not seeds:
         return
