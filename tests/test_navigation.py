@@ -413,3 +413,40 @@ def test_only_a_crowd_localized_robot_plans_for_localizability() -> None:
     assert free.any() and np.allclose(paid[free], expected[free])
     # A* shortest plans on distance alone, whatever the localizer
     assert np.array_equal(crowd.move_costs(flow=False), amcl_costmap.move_costs(flow=False))
+
+
+def test_borrow_neighbours_navigates_on_the_smoothed_map() -> None:
+    from crowdmap.mapper import borrow_from_neighbours
+
+    scene = parse_scene(EMPTY, "empty.yaml")
+    fm = _blank_map(scene.bounds)
+    # an eastward flow mapped in every other cell of the row the robot drives along, and
+    # against it in the row above: the cells between have no modes of their own
+    angle, speed = fm.mode_angle.copy(), fm.mode_speed.copy()
+    weight, count = fm.mode_weight.copy(), fm.mode_count.copy()
+    for row, direction in ((5, 0.0), (6, np.pi)):
+        angle[row, ::2, 0], speed[row, ::2, 0] = direction, 1.0
+        weight[row, ::2, 0], count[row, ::2, 0] = 1.0, 10
+    cells = np.where(count[..., 0] > 0, 10, 0)
+    sparse = replace(
+        fm,
+        mode_angle=angle,
+        mode_speed=speed,
+        mode_weight=weight,
+        mode_count=count,
+        cell_count=cells,
+        coverage=np.full(cells.shape, 60.0),
+        mode_kappa=None,
+        mode_speed_std=None,
+    )
+    smoothed = borrow_from_neighbours(sparse)
+    assert smoothed.n_modes.sum() > sparse.n_modes.sum()  # the option has work to do
+    on = replace(FAST, borrow_neighbours=True)
+    a = run_navigation(scene, sparse, "crowd", "crowdplanner", 0, 3, on)
+    b = run_navigation(scene, smoothed, "crowd", "crowdplanner", 0, 3, FAST)
+    c = run_navigation(scene, sparse, "crowd", "crowdplanner", 0, 3, FAST)
+    assert np.array_equal(a.truth, b.truth) and np.array_equal(a.estimate, b.estimate)
+    assert np.array_equal(a.plan, b.plan)
+    # the map handed in is not changed, and without the option it is used as given
+    assert np.array_equal(sparse.n_modes, np.where(cells > 0, 1, 0))
+    assert not np.array_equal(c.estimate, a.estimate) or not np.array_equal(c.truth, a.truth)

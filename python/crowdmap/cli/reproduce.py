@@ -63,6 +63,15 @@ def reproduce_command(
             show_default=False,
         ),
     ] = None,
+    borrow_neighbours: Annotated[
+        bool,
+        typer.Option(
+            "--borrow-neighbours",
+            metavar="",
+            help="Navigate on the navigation maps with every cell without modes given its "
+            "busiest neighbour's (NavigationConfig.borrow_neighbours).",
+        ),
+    ] = False,
     force: Annotated[
         bool,
         typer.Option("--force", metavar="", help="Replace results of a different configuration."),
@@ -95,7 +104,10 @@ def reproduce_command(
             )
         config = replace(config, scenes=names)
     planners = parse_names(mapping_planners, PLANNERS, "--mapping-planners")
-    config = replace(config, navigation=replace(config.navigation, mapping_planners=planners))
+    navigation = replace(
+        config.navigation, mapping_planners=planners, borrow_neighbours=borrow_neighbours
+    )
+    config = replace(config, navigation=navigation)
     if navigation_maps is not None:
         config = replace(config, navigation_maps=navigation_maps)
     if data:

@@ -62,6 +62,7 @@ from crowdmap.grid import Grid
 from crowdmap.localization.flow_model import FlowMatchingModel
 from crowdmap.localization.lidar_model import LikelihoodFieldModel
 from crowdmap.localization.localizer import FilterConfig, Localizer, make_localizer
+from crowdmap.mapper import borrow_from_neighbours
 from crowdmap.metrics import ca_actions, position_errors, proximity
 from crowdmap.observations import robot_to_world_observations
 from crowdmap.planning import CarrotFollower, Costmap, CostParams, LiveFlow, make_planner
@@ -177,6 +178,12 @@ class NavigationConfig:
         The planners whose paths through the tasks the mapping run drives, one loop after
         the other (see `navigation_route`): by default the A* (social) paths, then the
         shortest ones; ``("astar-shortest",)`` drives the shortest paths only.
+    borrow_neighbours
+        Navigate on the map with every cell without modes given the modes of its busiest
+        neighbour with modes (`crowdmap.mapper.borrow_from_neighbours`), for the planners and
+        the crowd localizer alike; the map given to `run_navigation` (and stored by the
+        sweep) stays as mapped. Off by default (see the README, "What still limits the
+        fountain").
     filter
         Particle filter settings (as in the localization experiment).
     episode
@@ -199,6 +206,7 @@ class NavigationConfig:
     min_timeout: Positive = 60.0
     mapping_duration: Positive = MAPPING_DURATION
     mapping_planners: tuple[str, ...] = MAPPING_PLANNERS
+    borrow_neighbours: Flag = False
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
@@ -506,6 +514,8 @@ def run_navigation(
     tasks = scene.robot.tasks
     if not 0 <= task < len(tasks):
         raise InputError(f"task: scene {scene.name!r} has {len(tasks)} tasks, got index {task}")
+    if cfg.borrow_neighbours:
+        flow_map = borrow_from_neighbours(flow_map)
     start_pose = np.asarray(tasks[task].start, dtype=np.float64)
     goal = np.asarray(tasks[task].goal, dtype=np.float64)
     episode = CrowdEpisode(scene, cfg.episode, lidar=localizer == "amcl")

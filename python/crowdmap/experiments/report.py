@@ -125,7 +125,8 @@ def _setup(config: ReproduceConfig) -> list[str]:
         f"{_seed_range(config)}; the k-th run of task t on map (t + k) mod "
         f"{config.navigation_maps}), "
         f"{nav.mapping_duration:g} s per loop through the tasks, "
-        f"loops of {', '.join(nav.mapping_planners)} |",
+        f"loops of {', '.join(nav.mapping_planners)}"
+        f"{', smoothed (neighbours lend modes)' if nav.borrow_neighbours else ''} |",
         f"| navigation runs | 50 per scene | {config.navigation_runs} per combination, "
         f"{nav.resolution:g} m planning cells, w_rc {nav.cost.w_rc:g}, "
         f"w_lc {nav.cost.w_lc:g}, c_min {nav.cost.c_min:g}, localizability penalty "
