@@ -21,6 +21,8 @@ with the navigation experiment's settings (both loops, 1,200 s):
 - ``birdseye in the ring``: the robot's map, with the cells of the ring (6.5 to 14.5 m
   from the centre) from the previous map; ``birdseye off the ring``: the other way
   round (the robot's map in the ring, the previous map elsewhere);
+- ``robot, smoothed``: the robot's map, every cell without modes given those of its
+  busiest neighbour (`NavigationConfig.borrow_neighbours`);
 - ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
   filter (the default is 0.002).
 
@@ -64,10 +66,12 @@ RING = (6.5, 14.5)  # the ring and its outer edge, m from the centre
 
 @dataclass(frozen=True)
 class Variant:
-    """A map (one of the names `build_maps` returns) and the filter's motion noise."""
+    """A map (one of the names `build_maps` returns), the filter's motion noise, and
+    whether the robot navigates on the map smoothed (`NavigationConfig.borrow_neighbours`)."""
 
     map: str
     alpha: float = FilterConfig().alpha[0]
+    smoothed: bool = False
 
 
 VARIANTS = {
@@ -77,6 +81,7 @@ VARIANTS = {
     "birdseye on robot's cells": Variant("birdseye on robot's cells"),
     "birdseye in the ring": Variant("birdseye in the ring"),
     "birdseye off the ring": Variant("birdseye off the ring"),
+    "robot, smoothed": Variant("robot", smoothed=True),
     "alpha 0.001": Variant("robot", 0.001),
     "alpha 0.0005": Variant("robot", 0.0005),
 }
@@ -227,14 +232,23 @@ def plot(maps: dict[str, FlowMap], path: Path) -> None:
     print(f"wrote {path}")
 
 
-_MAPS: dict[str, FlowMap] = {}  # filled before the workers fork
+_MAPS: dict[str, FlowMap] = {}  # each worker's copy, from `_share`
+
+
+def _share(maps: dict[str, FlowMap]) -> None:
+    """Worker initializer: keep the maps for every run of this worker."""
+    _MAPS.update(maps)
 
 
 def drive(job: tuple[str, str, int]) -> tuple[str, str, bool, float]:
     """One CrowdLocalizer run: (variant, planner, success, localization RMSE m)."""
     name, planner, seed = job
     variant = VARIANTS[name]
-    cfg = replace(NavigationConfig(), filter=FilterConfig(alpha=(variant.alpha,) * 4))
+    cfg = replace(
+        NavigationConfig(),
+        filter=FilterConfig(alpha=(variant.alpha,) * 4),
+        borrow_neighbours=variant.smoothed,
+    )
     scene = load_scene("fountain")
     task = seed % len(scene.robot.tasks)
     run = run_navigation(scene, _MAPS[variant.map], "crowd", planner, task, seed, cfg)
@@ -262,7 +276,9 @@ def main() -> None:
     jobs = [(n, p, s) for n in names for p in PLANNERS for s in seeds]
     goals: dict[tuple[str, str], int] = {}
     rmse: dict[tuple[str, str], list[float]] = {}
-    with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork")) as pool:
+    # spawn, not fork: the core's thread pool does not survive a fork
+    spawn = mp.get_context("spawn")
+    with ProcessPoolExecutor(args.workers, spawn, _share, (_MAPS,)) as pool:
         for name, planner, ok, err in pool.map(drive, jobs):
             goals[name, planner] = goals.get((name, planner), 0) + int(ok)
             rmse.setdefault((name, planner), []).append(err)

@@ -20,6 +20,8 @@ experiment's: A* social, then A* shortest). ``--localizability-penalty`` drives 
 runs with each given `crowdmap.planning.costmap.CostParams.localizability_penalty` (the
 flow planners' extra cost per metre where the crowd localizer has little to match; A*
 shortest ignores it) on the same maps, one column block per value.
+``--borrow-neighbours`` navigates on the maps smoothed
+(`crowdmap.experiments.navigation.NavigationConfig.borrow_neighbours`).
 """
 
 from __future__ import annotations
@@ -71,6 +73,11 @@ def main() -> None:
         nargs="+",
         default=[NavigationConfig().cost.localizability_penalty],
     )
+    parser.add_argument(
+        "--borrow-neighbours",
+        action="store_true",
+        help="navigate on the maps smoothed (NavigationConfig.borrow_neighbours)",
+    )
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     planners = tuple(args.planners.split(","))
@@ -85,7 +92,9 @@ def main() -> None:
     penalties = tuple(args.localizability_penalty)
     if any(not p >= 0 for p in penalties):
         parser.error(f"--localizability-penalty: expected values >= 0, got {list(penalties)}")
-    cfg = replace(NavigationConfig(), mapping_planners=mapping)
+    cfg = replace(
+        NavigationConfig(), mapping_planners=mapping, borrow_neighbours=args.borrow_neighbours
+    )
     seeds = range(*args.seeds)
     jobs = [(s, m) for s in scenes for m in args.mapping_seeds]
     # spawn, not fork: the core's thread pool does not survive a fork
@@ -95,6 +104,7 @@ def main() -> None:
     print(
         f"CrowdLocalizer, goals of {len(seeds)} runs (crowd seeds {seeds.start}-"
         f"{seeds.stop - 1}) per navigation map; map loops: {', '.join(mapping)}"
+        f"{'; smoothed (borrow_neighbours)' if args.borrow_neighbours else ''}"
     )
     for penalty in penalties:
         print(f"localizability penalty {penalty:g}")
