@@ -91,10 +91,7 @@ def on_cells(flow_map: FlowMap, watched: np.ndarray, coverage: np.ndarray | None
     """`flow_map` with its modes and counts cleared outside `watched` (rows, cols) and
     the given coverage: what it knows, only where another map knows anything."""
     gap = np.where(watched[..., None], 0.0, np.nan)
-
-    def cut(layer: np.ndarray | None) -> np.ndarray | None:
-        return None if layer is None else layer + gap
-
+    assert flow_map.mode_kappa is not None and flow_map.mode_speed_std is not None  # filled
     return replace(
         flow_map,
         mode_angle=flow_map.mode_angle + gap,
@@ -102,8 +99,8 @@ def on_cells(flow_map: FlowMap, watched: np.ndarray, coverage: np.ndarray | None
         mode_weight=flow_map.mode_weight + gap,
         mode_count=np.where(watched[..., None], flow_map.mode_count, 0),
         cell_count=np.where(watched, flow_map.cell_count, 0),
-        mode_kappa=cut(flow_map.mode_kappa),
-        mode_speed_std=cut(flow_map.mode_speed_std),
+        mode_kappa=flow_map.mode_kappa + gap,
+        mode_speed_std=flow_map.mode_speed_std + gap,
         coverage=coverage,
     )
 
@@ -130,11 +127,16 @@ def mix(inside: FlowMap, outside: FlowMap, mask: np.ndarray) -> FlowMap:
     )
 
 
-def in_ring(flow_map: FlowMap) -> np.ndarray:
-    """Cells whose centres lie in `RING` (m from `CENTRE`), shape (rows, cols)."""
+def from_centre(flow_map: FlowMap) -> tuple[np.ndarray, np.ndarray]:
+    """Each cell centre's offset (dx, dy) from `CENTRE`, m, each shape (rows, cols)."""
     rows, cols = np.indices(flow_map.grid.shape)
     res, (x0, y0) = flow_map.grid.resolution, flow_map.grid.origin
-    radius = np.hypot(x0 + (cols + 0.5) * res - CENTRE[0], y0 + (rows + 0.5) * res - CENTRE[1])
+    return x0 + (cols + 0.5) * res - CENTRE[0], y0 + (rows + 0.5) * res - CENTRE[1]
+
+
+def in_ring(flow_map: FlowMap) -> np.ndarray:
+    """Cells whose centres lie in `RING` (m from `CENTRE`), shape (rows, cols)."""
+    radius = np.hypot(*from_centre(flow_map))
     ring: np.ndarray = (radius >= RING[0]) & (radius < RING[1])
     return ring
 
@@ -160,12 +162,10 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
     """Print the ring's cell-by-cell comparison of each robot map with the bird's-eye one
     (module docstring)."""
     bird = maps["birdseye"]
-    rows, cols = np.indices(bird.grid.shape)
-    res, (x0, y0) = bird.grid.resolution, bird.grid.origin
-    dx, dy = x0 + (cols + 0.5) * res - CENTRE[0], y0 + (rows + 0.5) * res - CENTRE[1]
+    dx, dy = from_centre(bird)
     radius = np.hypot(dx, dy)
     ring = in_ring(bird)
-    n_bird = np.sum(~np.isnan(bird.mode_angle), axis=2)
+    n_bird = bird.n_modes
     print(f"ring cells ({RING[0]:g}-{RING[1]:g} m from the centre), each robot map against the")
     print("bird's-eye one where both have one mode: direction difference (median, 90th")
     print("percentile), concentration and speed ratio (medians), movements per cell (median)")
@@ -174,7 +174,7 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
             continue
         robot = maps[name]
         watched = ring & robot.watched
-        one = watched & (np.sum(~np.isnan(robot.mode_angle), axis=2) == 1) & (n_bird == 1)
+        one = watched & (robot.n_modes == 1) & (n_bird == 1)
         diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))[one]
         kappa = (robot.mode_kappa[..., 0] / bird.mode_kappa[..., 0])[one]
         speed = (robot.mode_speed[..., 0] / bird.mode_speed[..., 0])[one]
@@ -186,7 +186,7 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
             f"{np.median(bird.cell_count[watched]):.0f})"
         )
         off = robot.watched & ~ring
-        moded = off & ~np.isnan(robot.mode_angle[..., 0]) & ~np.isnan(bird.mode_angle[..., 0])
+        moded = off & (robot.n_modes > 0) & (n_bird > 0)
         diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))[moded]
         sparse = np.mean(robot.cell_count[off] <= 3)
         print(
