@@ -14,7 +14,11 @@ directions in every mapped cell ("uninformed") and each cell's most frequent of 
 compass directions ("histogram"), also smoothed the same way. Observations slower than
 the mapper's min_speed are excluded from building and scoring alike, for every row.
 Printed per map: q, q̂, coverage (share of the held-out movements in cells with modes),
-mean directions per matched movement and the held-out NLL (nats per (m/s rad)).
+mean directions per matched movement and the held-out NLL (nats per (m/s rad)). Then, per
+recording, the q of the ``mean`` and ``"q"`` rules minus the histogram's (plain against
+plain, smoothed against smoothed) with a 95 % interval from a bootstrap that resamples the
+cells the held-out movements fall in (movements in one cell share its map, so they are not
+independent draws), and the three cells that favour the histogram most.
 """
 
 from __future__ import annotations
@@ -29,10 +33,56 @@ from crowdmap.baseline_maps import histogram_map, uninformed_map
 from crowdmap.datasets import read_tracks
 from crowdmap.flowmap import FlowMap
 from crowdmap.mapper import SELECTIONS, borrow_from_neighbours
-from crowdmap.metrics import held_out_score
+from crowdmap.metrics import flow_match, held_out_score
 
 ETH_UCY = ("hotel", "zara01", "zara02")
 SPLIT = 0.6
+BOOTSTRAP = 2000  # resamples of the cells
+
+
+def cell_bootstrap(
+    diff: np.ndarray, cells: np.ndarray, rng: np.random.Generator
+) -> tuple[float, float, float]:
+    """Mean of `diff` (shape (N,), one value per movement) and the 2.5 and 97.5
+    percentiles of its mean over `BOOTSTRAP` resamples, with replacement, of the distinct
+    values of `cells` (shape (N,), each movement's cell), each taking all its movements."""
+    keys, inverse = np.unique(cells, return_inverse=True)
+    sums = np.bincount(inverse, weights=diff, minlength=keys.size)
+    counts = np.bincount(inverse, minlength=keys.size)
+    picks = rng.integers(0, keys.size, size=(BOOTSTRAP, keys.size))
+    means = sums[picks].sum(axis=1) / counts[picks].sum(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(diff.mean()), float(low), float(high)
+
+
+def against_histogram(
+    name: str, maps: dict[str, FlowMap], test: np.ndarray, rng: np.random.Generator
+) -> None:
+    """Print each rule's q minus the histogram's, with its cell-bootstrap interval, and the
+    cells where the histogram gains most (`test`: the scored movements, shape (N, 4))."""
+    grid = maps["histogram (1 dir)"].grid
+    rows, cols, inside = grid.cell_of(test[:, :2])
+    cells = np.where(inside, rows * grid.shape[1] + cols, -1)  # off the map: one group
+    for rule, baseline in (
+        ("mean", "histogram (1 dir)"),
+        ("q", "histogram (1 dir)"),
+        ("mean, smoothed", "histogram, smoothed"),
+        ("q, smoothed", "histogram, smoothed"),
+    ):
+        _, ours, _ = flow_match(maps[rule], test)
+        _, theirs, _ = flow_match(maps[baseline], test)
+        d, low, high = cell_bootstrap(ours - theirs, cells, rng)
+        line = f"{name:10s} {rule + ' - ' + baseline:40s} {d:+.3f} [{low:+.3f}, {high:+.3f}]"
+        if rule == "q":
+            inverse = np.unique(cells, return_inverse=True)[1]
+            loss = np.bincount(inverse, weights=theirs - ours) / test.shape[0]
+            worst = np.argsort(-loss)[:3]
+            line += "; histogram's largest gains: " + ", ".join(
+                f"cell ({rows[inverse == w][0]}, {cols[inverse == w][0]}) {loss[w]:+.4f}"
+                f" ({np.sum(inverse == w)} movements)"
+                for w in worst
+            )
+        print(line)
 
 
 def recordings(root: Path) -> list[tuple[str, np.ndarray, np.ndarray, tuple[float, float]]]:
@@ -63,9 +113,11 @@ def main(root: Path) -> None:
         f"{'recording':10s} {'map':28s} {'q':>6s} {'q_hat':>6s} {'cover':>6s} "
         f"{'dirs':>5s} {'NLL':>6s}"
     )
+    rng = np.random.default_rng(0)
     for name, train, test, origin in recordings(root):
         default = CrowdMapper(origin=origin)
         fast_train = train[train[:, 2] / default.dt >= default.min_speed]
+        fast_test = test[test[:, 2] / default.dt >= default.min_speed]
 
         def build(train: np.ndarray = train, origin: tuple = origin, **options: object) -> FlowMap:
             mapper = CrowdMapper(origin=origin, **options)  # type: ignore[arg-type]
@@ -91,6 +143,7 @@ def main(root: Path) -> None:
                 f"{s.mean_directions:5.2f} {nll}"
             )
         print(f"{name:10s} ({len(fast_train)} training, {s.n_observations} held-out observations)")
+        against_histogram(name, dict(rows), fast_test, rng)
 
 
 if __name__ == "__main__":
