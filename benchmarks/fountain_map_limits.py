@@ -11,7 +11,7 @@ and counts the goals reached (the true pose within 0.5 m of the goal, no collisi
 the median localization RMSE. All maps come from one mapping run of ``--mapping-seed``
 with the navigation experiment's settings (both loops, 1,200 s):
 
-- ``robot``: the navigation map, the robot's own (what Table 2 drives on);
+- ``robot``: the navigation map, the robot's own, as mapped (Table 2 drives on it smoothed);
 - ``robot, twice as long``: the same loops mapped for 2,400 s;
 - ``birdseye``: every pedestrian's movements in the same mapping run (as a fixed
   overhead camera would record them, no tracker);
@@ -22,7 +22,8 @@ with the navigation experiment's settings (both loops, 1,200 s):
   from the centre) from the previous map; ``birdseye off the ring``: the other way
   round (the robot's map in the ring, the previous map elsewhere);
 - ``robot, smoothed``: the robot's map, every cell without modes given those of its
-  busiest neighbour (`NavigationConfig.borrow_neighbours`);
+  busiest neighbour (`NavigationConfig.borrow_neighbours`, the default: what Table 2
+  drives on);
 - ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
   filter (the default is 0.002).
 

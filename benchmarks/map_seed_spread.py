@@ -20,8 +20,9 @@ experiment's: A* social, then A* shortest). ``--localizability-penalty`` drives 
 runs with each given `crowdmap.planning.costmap.CostParams.localizability_penalty` (the
 flow planners' extra cost per metre where the crowd localizer has little to match; A*
 shortest ignores it) on the same maps, one column block per value.
-``--borrow-neighbours`` navigates on the maps smoothed
-(`crowdmap.experiments.navigation.NavigationConfig.borrow_neighbours`).
+The robot navigates on the maps smoothed, as the experiment does by default
+(`crowdmap.experiments.navigation.NavigationConfig.borrow_neighbours`);
+``--maps-as-mapped`` drives on the maps as mapped.
 """
 
 from __future__ import annotations
@@ -74,9 +75,10 @@ def main() -> None:
         default=[NavigationConfig().cost.localizability_penalty],
     )
     parser.add_argument(
-        "--borrow-neighbours",
-        action="store_true",
-        help="navigate on the maps smoothed (NavigationConfig.borrow_neighbours)",
+        "--maps-as-mapped",
+        dest="borrow_neighbours",
+        action="store_false",
+        help="navigate on the maps as mapped, not smoothed (NavigationConfig.borrow_neighbours)",
     )
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
@@ -104,7 +106,7 @@ def main() -> None:
     print(
         f"CrowdLocalizer, goals of {len(seeds)} runs (crowd seeds {seeds.start}-"
         f"{seeds.stop - 1}) per navigation map; map loops: {', '.join(mapping)}"
-        f"{'; smoothed (borrow_neighbours)' if args.borrow_neighbours else ''}"
+        f"{'; smoothed (borrow_neighbours)' if args.borrow_neighbours else '; as mapped'}"
     )
     for penalty in penalties:
         print(f"localizability penalty {penalty:g}")

@@ -441,10 +441,11 @@ def test_borrow_neighbours_navigates_on_the_smoothed_map() -> None:
     )
     smoothed = borrow_from_neighbours(sparse)
     assert smoothed.n_modes.sum() > sparse.n_modes.sum()  # the option has work to do
-    on = replace(FAST, borrow_neighbours=True)
-    a = run_navigation(scene, sparse, "crowd", "crowdplanner", 0, 3, on)
-    b = run_navigation(scene, smoothed, "crowd", "crowdplanner", 0, 3, FAST)
-    c = run_navigation(scene, sparse, "crowd", "crowdplanner", 0, 3, FAST)
+    assert FAST.borrow_neighbours  # the default
+    off = replace(FAST, borrow_neighbours=False)
+    a = run_navigation(scene, sparse, "crowd", "crowdplanner", 0, 3, FAST)
+    b = run_navigation(scene, smoothed, "crowd", "crowdplanner", 0, 3, off)
+    c = run_navigation(scene, sparse, "crowd", "crowdplanner", 0, 3, off)
     assert np.array_equal(a.truth, b.truth) and np.array_equal(a.estimate, b.estimate)
     assert np.array_equal(a.plan, b.plan)
     # the map handed in is not changed, and without the option it is used as given

@@ -306,7 +306,7 @@ def test_progress_estimates_the_time_left_per_kind_of_episode() -> None:
 def test_the_setup_table_says_when_the_navigation_maps_are_smoothed() -> None:
     from crowdmap.experiments.report import _setup
 
-    on = replace(TINY, navigation=replace(TINY.navigation, borrow_neighbours=True))
-    assert "smoothed" not in "\n".join(_setup(TINY))
-    assert "smoothed (neighbours lend modes)" in "\n".join(_setup(on))
-    assert on.hash != TINY.hash  # a smoothed sweep never resumes an unsmoothed one
+    off = replace(TINY, navigation=replace(TINY.navigation, borrow_neighbours=False))
+    assert "smoothed (neighbours lend modes)" in "\n".join(_setup(TINY))  # the default
+    assert "smoothed" not in "\n".join(_setup(off))
+    assert off.hash != TINY.hash  # a smoothed sweep never resumes an unsmoothed one

@@ -11,7 +11,7 @@ import typer
 from tqdm import tqdm
 
 from crowdmap.errors import InputError
-from crowdmap.experiments import MAPPING_PLANNERS
+from crowdmap.experiments import BORROW_NEIGHBOURS, MAPPING_PLANNERS
 from crowdmap.sim.scene import Scene, load_scene
 
 SceneArg = Annotated[
@@ -41,6 +41,18 @@ MappingPlannersOpt = Annotated[
 ]
 #: `MappingPlannersOpt`'s default: the navigation experiment's.
 DEFAULT_MAPPING_PLANNERS = ",".join(MAPPING_PLANNERS)
+
+BorrowNeighboursOpt = Annotated[
+    bool,
+    typer.Option(
+        "--borrow-neighbours/--maps-as-mapped",
+        metavar="",
+        help="Navigate on the navigation maps with every cell without modes given its "
+        "busiest neighbour's (NavigationConfig.borrow_neighbours), or on the maps as mapped.",
+    ),
+]
+#: `BorrowNeighboursOpt`'s default: the navigation experiment's.
+DEFAULT_BORROW_NEIGHBOURS = BORROW_NEIGHBOURS
 
 MappingDurationOpt = Annotated[
     float, typer.Option("--mapping-duration", min=10.0, help="Mapping run first, s.")

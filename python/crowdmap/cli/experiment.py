@@ -13,7 +13,9 @@ from tqdm import tqdm
 
 from crowdmap._files import check_writable, write_text
 from crowdmap.cli._common import (
+    DEFAULT_BORROW_NEIGHBOURS,
     DEFAULT_MAPPING_PLANNERS,
+    BorrowNeighboursOpt,
     JsonOpt,
     MappingDurationOpt,
     MappingPlannersOpt,
@@ -220,6 +222,7 @@ def navigation_command(
         ),
     ] = MAPPING_DURATION,
     mapping_planners: MappingPlannersOpt = DEFAULT_MAPPING_PLANNERS,
+    borrow_neighbours: BorrowNeighboursOpt = DEFAULT_BORROW_NEIGHBOURS,
     seed: Annotated[int, typer.Option("--seed", min=0, help="First crowd seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Folder for figures and results.")] = Path(
         "navigation"
@@ -252,7 +255,11 @@ def navigation_command(
     locs = parse_names(localizers, NAV_LOCALIZERS, "--localizers")
     plans = parse_names(planners, PLANNERS, "--planners")
     mapping = parse_names(mapping_planners, PLANNERS, "--mapping-planners")
-    config = NavigationConfig(mapping_duration=mapping_duration, mapping_planners=mapping)
+    config = NavigationConfig(
+        mapping_duration=mapping_duration,
+        mapping_planners=mapping,
+        borrow_neighbours=borrow_neighbours,
+    )
     total = runs * len(locs) * len(plans)
     log = None
     if rerun is not None:

@@ -10,7 +10,13 @@ from typing import Annotated
 
 import typer
 
-from crowdmap.cli._common import DEFAULT_MAPPING_PLANNERS, MappingPlannersOpt, parse_names
+from crowdmap.cli._common import (
+    DEFAULT_BORROW_NEIGHBOURS,
+    DEFAULT_MAPPING_PLANNERS,
+    BorrowNeighboursOpt,
+    MappingPlannersOpt,
+    parse_names,
+)
 from crowdmap.errors import InputError
 
 
@@ -63,15 +69,7 @@ def reproduce_command(
             show_default=False,
         ),
     ] = None,
-    borrow_neighbours: Annotated[
-        bool,
-        typer.Option(
-            "--borrow-neighbours",
-            metavar="",
-            help="Navigate on the navigation maps with every cell without modes given its "
-            "busiest neighbour's (NavigationConfig.borrow_neighbours).",
-        ),
-    ] = False,
+    borrow_neighbours: BorrowNeighboursOpt = DEFAULT_BORROW_NEIGHBOURS,
     force: Annotated[
         bool,
         typer.Option("--force", metavar="", help="Replace results of a different configuration."),

@@ -7,3 +7,7 @@ MAPPING_DURATION = 600.0
 #: The planners whose loops through the tasks the navigation map's mapping run drives by
 #: default: the A* (social) loop, then the shortest (see `navigation.navigation_route`).
 MAPPING_PLANNERS = ("astar-social", "astar-shortest")
+#: Whether the robot navigates on its navigation map with every cell without modes given
+#: its busiest neighbour's modes, by default (chosen on tuning maps; see the README,
+#: "What still limits the fountain: the robot's own map").
+BORROW_NEIGHBOURS = True

@@ -54,7 +54,7 @@ from crowdmap._config import (
 from crowdmap._extras import require
 from crowdmap._files import save_figure
 from crowdmap.errors import InputError, SimulationError
-from crowdmap.experiments import MAPPING_DURATION, MAPPING_PLANNERS
+from crowdmap.experiments import BORROW_NEIGHBOURS, MAPPING_DURATION, MAPPING_PLANNERS
 from crowdmap.experiments.drive import GROUND_TRUTH, Drive
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.flowmap import FlowMap
@@ -182,8 +182,7 @@ class NavigationConfig:
         Navigate on the map with every cell without modes given the modes of its busiest
         neighbour with modes (`crowdmap.mapper.borrow_from_neighbours`), for the planners and
         the crowd localizer alike; the map given to `run_navigation` (and stored by the
-        sweep) stays as mapped. Off by default (see the README, "What still limits the
-        fountain").
+        sweep) stays as mapped. On by default (`crowdmap.experiments.BORROW_NEIGHBOURS`).
     filter
         Particle filter settings (as in the localization experiment).
     episode
@@ -206,7 +205,7 @@ class NavigationConfig:
     min_timeout: Positive = 60.0
     mapping_duration: Positive = MAPPING_DURATION
     mapping_planners: tuple[str, ...] = MAPPING_PLANNERS
-    borrow_neighbours: Flag = False
+    borrow_neighbours: Flag = BORROW_NEIGHBOURS
     filter: FilterConfig = field(default_factory=FilterConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
 
