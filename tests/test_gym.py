@@ -172,3 +172,29 @@ def test_a_robot_behaviour_returning_nan_ends_the_episode():
     assert reward == 0.0 and all(np.all(np.isfinite(v)) for v in obs.values())
     for key in before:
         np.testing.assert_array_equal(obs[key], before[key])  # the last observation
+
+
+def test_the_environment_navigates_on_the_map_smoothed_as_the_experiment_does():
+    from dataclasses import replace
+
+    from crowdmap.flowmap import FlowMap
+    from crowdmap.grid import Grid
+    from crowdmap.mapper import borrow_from_neighbours
+    from crowdmap.sim.scene import load_scene
+
+    grid = Grid.from_extent(load_scene("canteen").bounds, 1.0)
+    shape = (*grid.shape, 1)
+    angle, count = np.full(shape, np.nan), np.zeros(shape, np.int64)
+    angle[5, 5, 0], count[5, 5, 0] = 0.5, 10  # one mapped cell: its neighbours borrow it
+    ones = np.where(count > 0, 1.0, np.nan)
+    sparse = FlowMap(grid, angle, ones, ones, count, count[..., 0])
+    on = CrowdNavEnv("canteen", flow=True, flow_map=sparse, config=QUICK_MAP)
+    off = CrowdNavEnv(
+        "canteen", flow=True, flow_map=sparse, config=replace(QUICK_MAP, borrow_neighbours=False)
+    )
+    assert QUICK_MAP.borrow_neighbours  # the default
+    assert on.flow_map.n_modes.sum() == 9  # the cell and its 8 neighbours
+    assert np.array_equal(
+        on.flow_map.mode_angle, borrow_from_neighbours(sparse).mode_angle, equal_nan=True
+    )
+    assert off.flow_map is sparse

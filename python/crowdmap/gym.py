@@ -71,6 +71,7 @@ from crowdmap.experiments.navigation import (
     NavigationConfig,
     mapping_stage,
     navigation_localizer,
+    navigation_map,
     position_std,
     scene_costmap,
 )
@@ -124,7 +125,9 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
     config
         The navigation experiment's settings (episode, filter, tolerances, timeouts).
     flow_map
-        The robot's flow map (built when needed and not given).
+        The robot's flow map as mapped (built when needed and not given); the
+        environment navigates on it smoothed when ``config.borrow_neighbours``, as the
+        navigation experiment does (`navigation_map`).
     map_seed
         Crowd seed of the mapping run that builds it.
     weights, reward
@@ -179,7 +182,8 @@ class CrowdNavEnv(gymnasium.Env[dict[str, NDArray[Any]], NDArray[np.float32]]):
         self._lidar, self._path, self._flow = bool(lidar), bool(path), bool(flow)
         if flow_map is None and (localizer == "crowd" or flow):
             flow_map = mapping_stage(self.scene, map_seed, self.config)
-        self.flow_map = flow_map
+        # the map the robot navigates on, smoothed as in the navigation experiment
+        self.flow_map = navigation_map(flow_map, self.config)
         self._episode = CrowdEpisode(
             self.scene, self.config.episode, lidar=lidar or localizer == "amcl"
         )

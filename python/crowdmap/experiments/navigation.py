@@ -491,9 +491,18 @@ def position_std(covariance: NDArray[np.float64]) -> float:
     return float(np.sqrt(max(np.linalg.eigvalsh(0.5 * (block + block.T))[-1], 0.0)))
 
 
+def navigation_map(flow_map: FlowMap | None, config: NavigationConfig) -> FlowMap | None:
+    """The map the robot navigates on, given its flow map as mapped: smoothed with
+    `borrow_from_neighbours` when ``config.borrow_neighbours``, else `flow_map` itself
+    (None, for runs that need no map, stays None)."""
+    if flow_map is None or not config.borrow_neighbours:
+        return flow_map
+    return borrow_from_neighbours(flow_map)
+
+
 def run_navigation(
     scene: Scene,
-    flow_map: FlowMap,
+    flow_map: FlowMap | None,
     localizer: str,
     planner: str,
     task: int,
@@ -501,8 +510,10 @@ def run_navigation(
     config: NavigationConfig | None = None,
     on_step: Callable[[NavigationStep], None] | None = None,
 ) -> NavigationRun:
-    """One navigation run (see the module docstring); `on_step`, if given, sees every
-    step (`NavigationStep`), to record or show the run."""
+    """One navigation run (see the module docstring) on `flow_map` as mapped (None when
+    neither the localizer nor the planner uses a map: ground truth or AMCL with A*
+    shortest), smoothed first if the config asks (`navigation_map`); `on_step`, if
+    given, sees every step (`NavigationStep`), to record or show the run."""
     cfg = config or NavigationConfig()
     if localizer not in NAV_LOCALIZERS:
         raise InputError(
@@ -513,8 +524,7 @@ def run_navigation(
     tasks = scene.robot.tasks
     if not 0 <= task < len(tasks):
         raise InputError(f"task: scene {scene.name!r} has {len(tasks)} tasks, got index {task}")
-    if cfg.borrow_neighbours:
-        flow_map = borrow_from_neighbours(flow_map)
+    flow_map = navigation_map(flow_map, cfg)
     start_pose = np.asarray(tasks[task].start, dtype=np.float64)
     goal = np.asarray(tasks[task].goal, dtype=np.float64)
     episode = CrowdEpisode(scene, cfg.episode, lidar=localizer == "amcl")
