@@ -187,6 +187,24 @@ def test_experiment_and_summary_keys() -> None:
     for key in ("success_rate", "ca_actions_mean", "ca_actions_std", "collisions", "success_ci"):
         assert key in s
     assert s["success_rate"] == 1.0 and s["runs"] == 2
+    assert s["ca_per_100m_mean"] == pytest.approx(
+        np.mean([100 * r.metrics["ca_actions"] / r.metrics["path_length"] for r in runs])
+    )
+
+
+def test_ca_actions_per_100m_leave_out_runs_that_hardly_drove() -> None:
+    base = {"localizer": "amcl", "planner": "astar-social", "success": True, "reason": "goal"}
+    base |= {"time": 60.0, "min_distance": 1.0, "time_intimate": 0.0, "time_personal": 0.0}
+    base |= {"localization_rmse": 0.1}
+    records = [
+        base | {"ca_actions": ca, "path_length": length}
+        for ca, length in ((10.0, 50.0), (30.0, 100.0), (5.0, 0.5))
+    ]
+    s = summarize(records)["amcl/astar-social"]
+    assert s["ca_actions_mean"] == pytest.approx(15.0)  # every run
+    assert s["ca_per_100m_mean"] == pytest.approx(25.0)  # 20 and 30; the 0.5 m run left out
+    lo, hi = s["ca_per_100m_ci"]
+    assert 0.0 <= lo < 25.0 < hi
 
 
 def test_wilson_interval() -> None:

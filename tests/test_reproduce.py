@@ -149,6 +149,9 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     rows = [r.split(" | ") for r in report.splitlines() if r.startswith("| fountain | ")]
     table2 = [r for r in rows if "/" in r[1] and len(r) > 5]  # localizer/planner rows
     assert table2 and "| by estimate |" in report
+    # #CA per 100 m driven: one row per scene and localizer, a column per planner
+    per_100m = [r for r in rows if r[1] == "ground-truth" and len(r) == 3]
+    assert "#CA actions per 100 m driven" in report and len(per_100m) == 1
     # successes per navigation map: runs 0 and 2 on map 1000, run 1 on map 1001
     by_map = [r for r in rows if "/" in r[1] and len(r) == 4]
     assert "| map 1000 | map 1001 |" in report

@@ -839,12 +839,19 @@ def _clipped_at_zero(interval: tuple[float, float]) -> tuple[float, float]:
     return (max(0.0, lo) if math.isfinite(lo) else lo, hi)
 
 
+#: Shortest drive, m, whose #CA actions per 100 m `summarize` counts (a run that ends
+#: at once, in a collision at the start, would divide by almost nothing).
+MIN_DRIVEN = 1.0
+
+
 def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     """Table 2 and companions, keyed ``"<localizer>/<planner>"``.
 
     Per key: ``runs``, ``success_rate`` and ``success_ci`` (Wilson 95 %),
     ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %, clipped at 0),
-    ``collisions``
+    ``ca_per_100m_mean`` and ``ca_per_100m_ci`` (#CA actions per 100 m driven, over the
+    runs that drove at least `MIN_DRIVEN` m; a longer path has more chances to brake or
+    turn, so this compares planners whose paths differ in length), ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
     ``stuck``, ``stopped_off_goal``, ``localizer_failed``, ``controller_failed``, ``no_path``,
     ``runs_with_stops`` (runs in which the robot stopped to relocalize), ``stops_mean``,
@@ -861,6 +868,13 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
         ok = [r for r in rows if r["success"]]
         reasons = [str(r["reason"]) for r in rows]
         ca = np.array([float(r["ca_actions"]) for r in rows])
+        per_100m = np.array(
+            [
+                100.0 * float(r["ca_actions"]) / float(r["path_length"])
+                for r in rows
+                if float(r["path_length"]) >= MIN_DRIVEN
+            ]
+        )
 
         def mean(name: str, subset: list[dict[str, Any]] = rows) -> float:
             vals = [float(r[name]) for r in subset]
@@ -874,6 +888,8 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
             "ca_actions_std": float(ca.std(ddof=1)) if n > 1 else 0.0,
             # a count cannot be negative: the t interval is clipped at 0
             "ca_actions_ci": _clipped_at_zero(mean_interval(ca)),
+            "ca_per_100m_mean": float(per_100m.mean()) if per_100m.size else math.nan,
+            "ca_per_100m_ci": _clipped_at_zero(mean_interval(per_100m)),
             "collisions": sum(x.startswith("collision") for x in reasons),
             "collisions_people": reasons.count("collision-pedestrian"),
             "collisions_geometry": sum(

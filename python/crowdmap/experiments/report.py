@@ -306,10 +306,37 @@ def _navigation(
     save_figure(
         plot_ca_actions(out, "collision-avoidance actions"), figures / "ca_actions.png", dpi=110
     )
+    lines += _ca_per_distance(out)
     lines += _by_map_and_task(eps)
     lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
     return [*lines, ""], out
+
+
+def _ca_per_distance(table2: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
+    """#CA actions per 100 m driven, a row per scene and localizer, a column per planner
+    (mean with its 95 % t interval, `summarize`'s ``ca_per_100m``)."""
+    planners = sorted({k.split("/")[1] for rows in table2.values() for k in rows})
+    lines = [
+        "",
+        "#CA actions per 100 m driven (mean with its 95 % t interval): the paper counts "
+        "actions per run, and the flow planners' paths are longer than the shortest ones.",
+        "",
+        "| scene | localizer | " + " | ".join(planners) + " |",
+        "|---|---|" + "---|" * len(planners),
+    ]
+    for scene, rows in sorted(table2.items()):
+        for loc in sorted({k.split("/")[0] for k in rows}):
+            cells = []
+            for planner in planners:
+                s = rows.get(f"{loc}/{planner}")
+                if s is None:
+                    cells.append("-")
+                    continue
+                lo, hi = cast("tuple[float, float]", s["ca_per_100m_ci"])
+                cells.append(f"{_fmt(cast(float, s['ca_per_100m_mean']), 1)} {_interval(lo, hi)}")
+            lines.append(f"| {scene} | {loc} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _by_map_and_task(eps: list[StoredEpisode]) -> list[str]:
