@@ -20,7 +20,7 @@ from crowdmap.experiments.mapping import MappingConfig
 from crowdmap.experiments.navigation import NavigationConfig
 from crowdmap.experiments.report import write_report
 from crowdmap.experiments.runner import run_sweep
-from crowdmap.experiments.store import ResultStore
+from crowdmap.experiments.store import ResultStore, read_episodes
 from crowdmap.experiments.sweep import (
     Episode,
     ReproduceConfig,
@@ -66,6 +66,23 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("reference")
     run_sweep(TINY, out, "local", workers=2).close()
     return out
+
+
+def test_a_results_file_is_read_without_being_changed(reference: Path, tmp_path: Path) -> None:
+    db = reference / "results.sqlite"
+    before = db.read_bytes()
+    eps = read_episodes(db, "navigation")
+    assert db.read_bytes() == before  # opened read-only
+    store = ResultStore(db, TINY.hash, TINY.to_json())
+    try:
+        assert eps and eps == store.episodes("navigation")
+    finally:
+        store.close()
+    (tmp_path / "notes.sqlite").write_text("not a database")
+    with pytest.raises(InputError, match=r"notes\.sqlite: not a crowdmap results file"):
+        read_episodes(tmp_path / "notes.sqlite")
+    with pytest.raises(InputError, match="no such results file"):
+        read_episodes(tmp_path / "missing.sqlite")
 
 
 def test_sweep_records_every_episode_and_the_failure(reference: Path) -> None:

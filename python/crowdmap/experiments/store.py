@@ -162,23 +162,55 @@ class ResultStore:
 
     def episodes(self, kind: str | None = None) -> list[StoredEpisode]:
         """Recorded episodes, optionally of one kind, ordered by key."""
-        query = (
-            "SELECT key, kind, scene, method, seed, status, error, record, blob, wall_time "
-            "FROM episodes WHERE config_hash = ?"
-        )
-        args: tuple[object, ...] = (self.config_hash,)
-        if kind is not None:
-            query += " AND kind = ?"
-            args += (kind,)
-        rows = self._db.execute(query + " ORDER BY key", args)
-        return [
-            StoredEpisode(k, kd, sc, m, s, st, e, json.loads(r) if r else {}, b, w)
-            for k, kd, sc, m, s, st, e, r, b, w in rows
-        ]
+        return _episodes(self._db, self.config_hash, kind)
 
     def close(self) -> None:
         """Close the database."""
         self._db.close()
+
+
+def read_episodes(path: str | PathLike[str], kind: str | None = None) -> list[StoredEpisode]:
+    """The episodes of a results file, opened read-only (the file is not changed), as
+    `ResultStore.episodes` gives them; for comparing two sweeps.
+
+    Raises
+    ------
+    InputError
+        If `path` is missing or not a crowdmap results file of one configuration.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise file_error(
+            path, None, "no such results file (a crowdmap reproduce --out DIR's results.sqlite)"
+        )
+    try:
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            hashes = [h for (h,) in db.execute("SELECT hash FROM config")]
+            if len(hashes) != 1:
+                raise file_error(path, None, f"expected one configuration, found {len(hashes)}")
+            return _episodes(db, hashes[0], kind)
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as exc:
+        raise file_error(path, None, f"not a crowdmap results file ({exc})") from None
+
+
+def _episodes(db: sqlite3.Connection, config_hash: str, kind: str | None) -> list[StoredEpisode]:
+    """The episodes of `config_hash` in `db`, optionally of one kind, ordered by key."""
+    query = (
+        "SELECT key, kind, scene, method, seed, status, error, record, blob, wall_time "
+        "FROM episodes WHERE config_hash = ?"
+    )
+    args: tuple[object, ...] = (config_hash,)
+    if kind is not None:
+        query += " AND kind = ?"
+        args += (kind,)
+    rows = db.execute(query + " ORDER BY key", args)
+    return [
+        StoredEpisode(k, kd, sc, m, s, st, e, json.loads(r) if r else {}, b, w)
+        for k, kd, sc, m, s, st, e, r, b, w in rows
+    ]
 
 
 def _difference(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> str:
