@@ -72,6 +72,10 @@ def test_short_run_reaches_the_goal_around_an_obstacle(planner: str) -> None:
     run = run_navigation(scene, _blank_map(scene.bounds), "ground-truth", planner, 0, 1, FAST)
     assert run.success and run.reason == "goal"
     assert np.linalg.norm(run.truth[-1, :2] - [17, 5]) <= 0.5
+    assert run.metrics["goal_distance"] == pytest.approx(
+        np.linalg.norm(run.truth[-1, :2] - [17, 5])
+    )
+    assert run.metrics["final_error"] == 0.0  # the true pose
     assert run.metrics["path_length"] > 15.0  # it went around the box, not through it
     assert np.all(np.hypot(run.truth[:, 0] - 10, run.truth[:, 1] - 5) > 1.5)
     assert run.time < 60.0
@@ -201,10 +205,24 @@ def test_ca_actions_per_100m_leave_out_runs_that_hardly_drove() -> None:
         for ca, length in ((10.0, 50.0), (30.0, 100.0), (5.0, 0.5))
     ]
     s = summarize(records)["amcl/astar-social"]
+    assert s["stopped_off_goal"] == 0 and np.isnan(s["off_goal_distance_median"])
     assert s["ca_actions_mean"] == pytest.approx(15.0)  # every run
     assert s["ca_per_100m_mean"] == pytest.approx(25.0)  # 20 and 30; the 0.5 m run left out
     lo, hi = s["ca_per_100m_ci"]
     assert 0.0 <= lo < 25.0 < hi
+
+
+def test_runs_stopped_off_goal_report_how_far_off_they_stopped() -> None:
+    base = {"localizer": "crowd", "planner": "crowdplanner", "time": 60.0, "ca_actions": 3.0}
+    base |= {"path_length": 40.0, "min_distance": 1.0, "time_intimate": 0.0}
+    base |= {"time_personal": 0.0, "localization_rmse": 0.3}
+    runs = [
+        base | {"success": False, "reason": "stopped off goal", "goal_distance": d}
+        for d in (0.6, 0.9, 1.5)
+    ]
+    runs.append(base | {"success": True, "reason": "goal", "goal_distance": 0.2})
+    s = summarize(runs)["crowd/crowdplanner"]
+    assert s["stopped_off_goal"] == 3 and s["off_goal_distance_median"] == pytest.approx(0.9)
 
 
 def test_wilson_interval() -> None:

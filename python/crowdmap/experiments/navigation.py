@@ -245,7 +245,9 @@ class NavigationRun:
     metrics
         ``path_length`` (m travelled), ``planned_length`` (m, first plan),
         ``ca_actions``, ``min_distance``, ``time_intimate``, ``time_personal``,
-        ``localization_rmse`` (m), ``replans`` (paths replaced by the planner),
+        ``localization_rmse`` (m), ``goal_distance`` (m from the true position to the
+        goal at the end) and ``final_error`` (m from the estimate to the true position
+        at the end), ``replans`` (paths replaced by the planner),
         ``slowed_time`` and ``stopped_time`` (s driven slowly or stopped because the
         localizer was unsure) and ``stops`` (how often it stopped for that).
     truth, estimate : (T, 3)
@@ -618,7 +620,7 @@ def run_navigation(
                 break
     tr, est = np.asarray(truths), np.asarray(estimates)
     metrics = {
-        **_trajectory_metrics(tr, est, people, dt),
+        **_trajectory_metrics(tr, est, people, dt, goal),
         "planned_length": first.length if first.found else math.nan,
         "replans": float(replans),
         "slowed_time": lost.slowed_steps * dt,
@@ -646,15 +648,19 @@ def _trajectory_metrics(
     estimate: NDArray[np.float64],
     people: list[NDArray[np.float64]],
     dt: float,
+    goal: NDArray[np.float64],
 ) -> dict[str, float]:
-    """``path_length``, ``ca_actions``, the proximity measures and ``localization_rmse``
-    of a run's true and estimated poses (T, 3) and the people's positions at each step."""
+    """``path_length``, ``ca_actions``, the proximity measures, ``localization_rmse``,
+    ``goal_distance`` and ``final_error`` of a run's true and estimated poses (T, 3), the
+    people's positions at each step and the goal (x, y), m."""
     velocity = np.diff(truth[:, :2], axis=0) / dt if len(truth) > 1 else np.zeros((0, 2))
     return {
         "path_length": float(np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1).sum()),
         "ca_actions": float(ca_actions(velocity, dt)) if len(velocity) else 0.0,
         **proximity(truth[:, :2], people, dt),
         "localization_rmse": _rmse(estimate, truth),
+        "goal_distance": float(np.linalg.norm(truth[-1, :2] - goal[:2])),
+        "final_error": float(np.linalg.norm(estimate[-1, :2] - truth[-1, :2])),
     }
 
 
@@ -712,8 +718,9 @@ def run_policy(
     env.close()
     dt = cfg.episode.engine.dt
     tr, est = np.asarray(truths), np.asarray(estimates)
+    goal = np.asarray(scene.robot.tasks[task].goal, dtype=np.float64)
     metrics = {
-        **_trajectory_metrics(tr, est, people, dt),
+        **_trajectory_metrics(tr, est, people, dt, goal),
         "planned_length": math.nan,
         "replans": 0.0,
         "slowed_time": 0.0,
@@ -853,7 +860,9 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     runs that drove at least `MIN_DRIVEN` m; a longer path has more chances to brake or
     turn, so this compares planners whose paths differ in length), ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
-    ``stuck``, ``stopped_off_goal``, ``localizer_failed``, ``controller_failed``, ``no_path``,
+    ``stuck``, ``stopped_off_goal`` with ``off_goal_distance_median`` (the median true
+    distance to the goal at the end of those runs, m; NaN without them or for records
+    without ``goal_distance``), ``localizer_failed``, ``controller_failed``, ``no_path``,
     ``runs_with_stops`` (runs in which the robot stopped to relocalize), ``stops_mean``,
     ``stopped_time_mean``, ``slowed_time_mean``, ``time_to_goal_mean`` (successful runs),
     ``path_length_mean``, ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
@@ -868,6 +877,11 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
         ok = [r for r in rows if r["success"]]
         reasons = [str(r["reason"]) for r in rows]
         ca = np.array([float(r["ca_actions"]) for r in rows])
+        off_goal = [
+            float(r["goal_distance"])
+            for r in rows
+            if r["reason"] == "stopped off goal" and "goal_distance" in r
+        ]
         per_100m = np.array(
             [
                 100.0 * float(r["ca_actions"]) / float(r["path_length"])
@@ -898,6 +912,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
             "timeouts": reasons.count("timeout"),
             "stuck": reasons.count("stuck"),
             "stopped_off_goal": reasons.count("stopped off goal"),
+            "off_goal_distance_median": float(np.median(off_goal)) if off_goal else math.nan,
             "localizer_failed": reasons.count("localizer failed"),
             "controller_failed": reasons.count("controller failed"),
             "no_path": reasons.count("no path"),

@@ -267,7 +267,8 @@ def _navigation(
         "Table 2; it has no true-pose row). Runs end at the goal, a collision "
         "(people/geometry), the timeout, or stuck (not 0.5 m moved in 30 s; 'off goal' "
         "when the robot stands where its estimate puts the goal but is more than the "
-        "tolerance away from it); 'stopped' "
+        "tolerance away from it, with the median true distance to the goal of those runs "
+        "in parentheses); 'stopped' "
         "counts the runs in which the robot stopped to relocalize because its localizer was "
         "unsure. 'By estimate' is the share of runs that ended at the goal as the robot saw "
         "it (success or off goal), without a collision: not the headline, but the robot's "
@@ -298,7 +299,7 @@ def _navigation(
                 f"{s['ca_actions_mean']:.1f} ({s['ca_actions_std']:.1f})"
                 f" | {_interval(clo, chi)} | {paper_ca} | {s['collisions']} "
                 f"({s['collisions_people']}/{s['collisions_geometry']}) | {s['timeouts']} | "
-                f"{s['stuck']} | {s['stopped_off_goal']} | {s['runs_with_stops']} | "
+                f"{s['stuck']} | {_off_goal(s)} | {s['runs_with_stops']} | "
                 f"{_fmt(cast(float, s['time_to_goal_mean']), 1)} |"
             )
         fig = plot_trajectories(load_scene(scene), records)
@@ -311,6 +312,12 @@ def _navigation(
     lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
     return [*lines, ""], out
+
+
+def _off_goal(s: dict[str, Any]) -> str:
+    """The runs stopped off goal, with their median distance to the goal when known."""
+    n, median = s["stopped_off_goal"], float(s["off_goal_distance_median"])
+    return f"{n} ({median:.2f} m)" if n and math.isfinite(median) else str(n)
 
 
 def _ca_per_distance(table2: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
