@@ -194,6 +194,11 @@ def test_experiment_and_summary_keys() -> None:
     assert s["ca_per_100m_mean"] == pytest.approx(
         np.mean([100 * r.metrics["ca_actions"] / r.metrics["path_length"] for r in runs])
     )
+    # the second detector never counts more actions than the paper's
+    assert all(r.metrics["ca_sustained"] <= r.metrics["ca_actions"] for r in runs)
+    assert s["ca_sustained_mean"] == pytest.approx(
+        np.mean([r.metrics["ca_sustained"] for r in runs])
+    )
 
 
 def test_ca_actions_per_100m_leave_out_runs_that_hardly_drove() -> None:
@@ -210,6 +215,12 @@ def test_ca_actions_per_100m_leave_out_runs_that_hardly_drove() -> None:
     assert s["ca_per_100m_mean"] == pytest.approx(25.0)  # 20 and 30; the 0.5 m run left out
     lo, hi = s["ca_per_100m_ci"]
     assert 0.0 <= lo < 25.0 < hi
+    assert np.isnan(s["ca_sustained_mean"])  # records from before the second detector
+    records[0]["ca_sustained"] = 4.0
+    assert np.isnan(summarize(records)["amcl/astar-social"]["ca_sustained_mean"])  # not all
+    for r, c in zip(records, (4.0, 6.0, 2.0), strict=True):
+        r["ca_sustained"] = c
+    assert summarize(records)["amcl/astar-social"]["ca_sustained_mean"] == pytest.approx(4.0)
 
 
 def test_runs_stopped_off_goal_report_how_far_off_they_stopped() -> None:

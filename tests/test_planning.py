@@ -335,6 +335,33 @@ def test_ca_actions_on_hand_made_profiles() -> None:
     assert ca_actions(steady[:3], dt) == 0
 
 
+def test_ca_actions_with_hysteresis_and_a_minimum_duration() -> None:
+    dt = 0.1
+    rng = np.random.default_rng(0)
+    v = np.cumsum(rng.normal(0, 0.02, (400, 2)), axis=0)
+    # with release at the threshold and no minimum duration: the paper's count
+    assert ca_actions(v, dt, release=0.15, min_duration=0.0) == ca_actions(v, dt) > 5
+    # acceleration flickering about the threshold: 0.2 and 0.12 m/s², alternating
+    w = 5  # steps of the 0.5 s window
+    accel = np.where(np.arange(60) % 2 == 0, 0.2, 0.12)
+    speed = np.concatenate((np.zeros(w), np.zeros(60)))
+    for t in range(60):
+        speed[w + t] = speed[t] + accel[t] * w * dt
+    flicker = np.column_stack((np.concatenate((speed, np.full(20, speed[-1]))), np.zeros(85)))
+    paper = ca_actions(flicker, dt)
+    assert paper >= 20  # every step back above 0.15 m/s² is a new action
+    assert ca_actions(flicker, dt, release=0.1) == 1  # one sustained manoeuvre
+    # a one-step blip is w steps above the threshold: 0.5 s
+    blip = np.tile([0.5, 0.0], (100, 1))
+    blip[50:] = 0.0
+    assert ca_actions(blip, dt, min_duration=0.5) == 1
+    assert ca_actions(blip, dt, min_duration=0.6) == 0
+    with pytest.raises(InputError, match=r"^release, min_duration"):
+        ca_actions(blip, dt, release=0.2)
+    with pytest.raises(InputError, match=r"^release, min_duration"):
+        ca_actions(blip, dt, min_duration=-1.0)
+
+
 def test_proximity() -> None:
     robot = np.array([[0.0, 0.0], [1.0, 0.0]])
     people = [np.array([[0.3, 0.0]]), np.zeros((0, 2))]

@@ -166,9 +166,12 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     rows = [r.split(" | ") for r in report.splitlines() if r.startswith("| fountain | ")]
     table2 = [r for r in rows if "/" in r[1] and len(r) > 5]  # localizer/planner rows
     assert table2 and "| by estimate |" in report
-    # #CA per 100 m driven: one row per scene and localizer, a column per planner
-    per_100m = [r for r in rows if r[1] == "ground-truth" and len(r) == 3]
-    assert "#CA actions per 100 m driven" in report and len(per_100m) == 1
+    # #CA per 100 m driven, then by the second detector: one row per scene and
+    # localizer each, a column per planner
+    per_100m, sustained = [r for r in rows if r[1] == "ground-truth" and len(r) == 3]
+    assert "#CA actions per 100 m driven" in report and "by a second detector" in report
+    assert report.index("per 100 m driven") < report.index("by a second detector")
+    assert float(sustained[2].split()[0]) <= float(table2[0][7].split()[0])  # never more
     # successes per navigation map: runs 0 and 2 on map 1000, run 1 on map 1001
     by_map = [r for r in rows if "/" in r[1] and len(r) == 4]
     assert "| map 1000 | map 1001 |" in report

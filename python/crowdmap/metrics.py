@@ -14,6 +14,7 @@ beside it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -273,14 +274,25 @@ def trajectory_errors(estimate: ArrayLike, truth: ArrayLike) -> dict[str, float]
     }
 
 
-def ca_actions(velocity: ArrayLike, dt: float, t_traj: float = 0.5, threshold: float = 0.15) -> int:
+def ca_actions(
+    velocity: ArrayLike,
+    dt: float,
+    t_traj: float = 0.5,
+    threshold: float = 0.15,
+    release: float | None = None,
+    min_duration: float = 0.0,
+) -> int:
     """The paper's number of collision-avoidance (CA) actions of one trajectory.
 
     With w = round(t_traj / dt) steps, the robot's acceleration at step t >= w is
     a_t = |v_t - v_(t-w)| / (w dt), the change of its velocity *vector* (so turning counts
     as well as braking) over the last t_traj seconds. An action is a maximal run of
     consecutive steps with a_t > threshold: the count is the number of such runs (a
-    manoeuvre that lasts several steps is one action).
+    manoeuvre that lasts several steps is one action). That is the paper's detector,
+    the default. `release` and `min_duration` make a detector that does not count an
+    acceleration hovering at the threshold as many actions: an action starts when a_t
+    exceeds `threshold` and lasts while a_t stays above `release` (hysteresis), and counts
+    only if it lasts at least `min_duration`.
 
     Parameters
     ----------
@@ -292,18 +304,42 @@ def ca_actions(velocity: ArrayLike, dt: float, t_traj: float = 0.5, threshold: f
         Window, s (the paper's 0.5).
     threshold
         Acceleration threshold, m/s² (the paper's 0.15).
+    release
+        Acceleration below which an action ends, m/s², at most `threshold`; None (the
+        paper): `threshold`.
+    min_duration
+        Shortest action counted, s (the paper: 0, every run of steps).
     """
     v = as_array(velocity, "velocity", ncols=2)
     if not (dt > 0 and t_traj > 0 and threshold >= 0):
         raise InputError(
             f"dt, t_traj, threshold: expected > 0, > 0, >= 0, got {dt}, {t_traj}, {threshold}"
         )
+    low = threshold if release is None else release
+    if not (0 <= low <= threshold and min_duration >= 0):
+        raise InputError(
+            f"release, min_duration: expected 0 <= release <= threshold ({threshold}) and "
+            f"min_duration >= 0 s, got {release}, {min_duration}"
+        )
     w = max(1, round(t_traj / dt))
     if len(v) <= w:
         return 0
     accel = np.linalg.norm(v[w:] - v[:-w], axis=1) / (w * dt)
-    above = accel > threshold
-    return int(above[0]) + int(np.count_nonzero(above[1:] & ~above[:-1]))
+    if release is None and min_duration == 0:
+        above = accel > threshold
+        return int(above[0]) + int(np.count_nonzero(above[1:] & ~above[:-1]))
+    # steps an action must last (a hair below, so that 5 x 0.1 s makes 0.5 s)
+    min_steps = math.ceil(min_duration / dt - 1e-9)
+    count, start = 0, None
+    for t, a in enumerate(accel):
+        if start is None and a > threshold:
+            start = t
+        elif start is not None and not a > low:
+            count += t - start >= min_steps
+            start = None
+    if start is not None:
+        count += len(accel) - start >= min_steps
+    return count
 
 
 def proximity(

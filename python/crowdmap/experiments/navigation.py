@@ -244,7 +244,9 @@ class NavigationRun:
         Duration of the run, s (the time to goal when successful).
     metrics
         ``path_length`` (m travelled), ``planned_length`` (m, first plan),
-        ``ca_actions``, ``min_distance``, ``time_intimate``, ``time_personal``,
+        ``ca_actions`` (the paper's detector), ``ca_sustained`` (the same with hysteresis
+        and a minimum duration, `CA_RELEASE`, `CA_MIN_DURATION`), ``min_distance``,
+        ``time_intimate``, ``time_personal``,
         ``localization_rmse`` (m), ``goal_distance`` (m from the true position to the
         goal at the end) and ``final_error`` (m from the estimate to the true position
         at the end), ``replans`` (paths replaced by the planner),
@@ -650,13 +652,19 @@ def _trajectory_metrics(
     dt: float,
     goal: NDArray[np.float64],
 ) -> dict[str, float]:
-    """``path_length``, ``ca_actions``, the proximity measures, ``localization_rmse``,
+    """``path_length``, ``ca_actions``, ``ca_sustained``, the proximity measures,
+    ``localization_rmse``,
     ``goal_distance`` and ``final_error`` of a run's true and estimated poses (T, 3), the
     people's positions at each step and the goal (x, y), m."""
     velocity = np.diff(truth[:, :2], axis=0) / dt if len(truth) > 1 else np.zeros((0, 2))
     return {
         "path_length": float(np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1).sum()),
         "ca_actions": float(ca_actions(velocity, dt)) if len(velocity) else 0.0,
+        "ca_sustained": (
+            float(ca_actions(velocity, dt, release=CA_RELEASE, min_duration=CA_MIN_DURATION))
+            if len(velocity)
+            else 0.0
+        ),
         **proximity(truth[:, :2], people, dt),
         "localization_rmse": _rmse(estimate, truth),
         "goal_distance": float(np.linalg.norm(truth[-1, :2] - goal[:2])),
@@ -850,6 +858,15 @@ def _clipped_at_zero(interval: tuple[float, float]) -> tuple[float, float]:
 #: at once, in a collision at the start, would divide by almost nothing).
 MIN_DRIVEN = 1.0
 
+#: The second #CA detector reported beside the paper's (`crowdmap.metrics.ca_actions`):
+#: an action ends only when the acceleration falls below CA_RELEASE (m/s², a third below
+#: the paper's 0.15) and counts only if it lasts CA_MIN_DURATION (s, the paper's 0.5 s
+#: window: a single change of velocity keeps the windowed acceleration up that long), so
+#: an acceleration hovering at the threshold is one action, not one per crossing. Set
+#: before any run was counted with it.
+CA_RELEASE = 0.10
+CA_MIN_DURATION = 0.5
+
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     """Table 2 and companions, keyed ``"<localizer>/<planner>"``.
@@ -858,7 +875,9 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     ``ca_actions_mean``, ``ca_actions_std`` and ``ca_actions_ci`` (t 95 %, clipped at 0),
     ``ca_per_100m_mean`` and ``ca_per_100m_ci`` (#CA actions per 100 m driven, over the
     runs that drove at least `MIN_DRIVEN` m; a longer path has more chances to brake or
-    turn, so this compares planners whose paths differ in length), ``collisions``
+    turn, so this compares planners whose paths differ in length), ``ca_sustained_mean``
+    and ``ca_sustained_ci`` (the second detector's count per run; NaN for records
+    without it), ``collisions``
     (runs ended by one), ``collisions_people``, ``collisions_geometry``, ``timeouts``,
     ``stuck``, ``stopped_off_goal`` with ``off_goal_distance_median`` (the median true
     distance to the goal at the end of those runs, m; NaN without them or for records
@@ -877,6 +896,9 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
         ok = [r for r in rows if r["success"]]
         reasons = [str(r["reason"]) for r in rows]
         ca = np.array([float(r["ca_actions"]) for r in rows])
+        sustained = np.array([float(r["ca_sustained"]) for r in rows if "ca_sustained" in r])
+        if len(sustained) < n:  # records from before the second detector
+            sustained = np.zeros(0)
         off_goal = [
             float(r["goal_distance"])
             for r in rows
@@ -904,6 +926,8 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
             "ca_actions_ci": _clipped_at_zero(mean_interval(ca)),
             "ca_per_100m_mean": float(per_100m.mean()) if per_100m.size else math.nan,
             "ca_per_100m_ci": _clipped_at_zero(mean_interval(per_100m)),
+            "ca_sustained_mean": float(sustained.mean()) if sustained.size else math.nan,
+            "ca_sustained_ci": _clipped_at_zero(mean_interval(sustained)),
             "collisions": sum(x.startswith("collision") for x in reasons),
             "collisions_people": reasons.count("collision-pedestrian"),
             "collisions_geometry": sum(

@@ -19,6 +19,8 @@ import numpy as np
 from crowdmap._files import save_figure, write_text
 from crowdmap.experiments.localization import METHODS, PAPER_MSE
 from crowdmap.experiments.navigation import (
+    CA_MIN_DURATION,
+    CA_RELEASE,
     PAPER_TABLE2,
     plot_ca_actions,
     plot_trajectories,
@@ -307,7 +309,21 @@ def _navigation(
     save_figure(
         plot_ca_actions(out, "collision-avoidance actions"), figures / "ca_actions.png", dpi=110
     )
-    lines += _ca_per_distance(out)
+    lines += _ca_table(
+        out,
+        "ca_per_100m",
+        "#CA actions per 100 m driven (mean with its 95 % t interval): the paper counts "
+        "actions per run, and the flow planners' paths are longer than the shortest ones.",
+    )
+    lines += _ca_table(
+        out,
+        "ca_sustained",
+        f"#CA actions per run by a second detector (mean with its 95 % t interval): an "
+        f"action lasts until the acceleration falls below {CA_RELEASE:g} m/s² (hysteresis "
+        f"below the paper's 0.15) and counts if it lasts {CA_MIN_DURATION:g} s, so an "
+        f"acceleration hovering at the threshold is one action. The paper's count above "
+        f"stays the headline.",
+    )
     lines += _by_map_and_task(eps)
     lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
@@ -320,14 +336,13 @@ def _off_goal(s: dict[str, Any]) -> str:
     return f"{n} ({median:.2f} m)" if n and math.isfinite(median) else str(n)
 
 
-def _ca_per_distance(table2: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
-    """#CA actions per 100 m driven, a row per scene and localizer, a column per planner
-    (mean with its 95 % t interval, `summarize`'s ``ca_per_100m``)."""
+def _ca_table(table2: dict[str, dict[str, dict[str, Any]]], field: str, title: str) -> list[str]:
+    """A #CA measure of `summarize` (``<field>_mean`` with ``<field>_ci``), a row per
+    scene and localizer, a column per planner (mean with its 95 % t interval)."""
     planners = sorted({k.split("/")[1] for rows in table2.values() for k in rows})
     lines = [
         "",
-        "#CA actions per 100 m driven (mean with its 95 % t interval): the paper counts "
-        "actions per run, and the flow planners' paths are longer than the shortest ones.",
+        title,
         "",
         "| scene | localizer | " + " | ".join(planners) + " |",
         "|---|---|" + "---|" * len(planners),
@@ -340,8 +355,8 @@ def _ca_per_distance(table2: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
                 if s is None:
                     cells.append("-")
                     continue
-                lo, hi = cast("tuple[float, float]", s["ca_per_100m_ci"])
-                cells.append(f"{_fmt(cast(float, s['ca_per_100m_mean']), 1)} {_interval(lo, hi)}")
+                lo, hi = cast("tuple[float, float]", s[f"{field}_ci"])
+                cells.append(f"{_fmt(cast(float, s[f'{field}_mean']), 1)} {_interval(lo, hi)}")
             lines.append(f"| {scene} | {loc} | " + " | ".join(cells) + " |")
     return lines
 
