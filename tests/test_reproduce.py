@@ -168,7 +168,7 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     assert table2 and "| by estimate |" in report
     # #CA per 100 m driven, then by the second detector: one row per scene and
     # localizer each, a column per planner
-    per_100m, sustained = [r for r in rows if r[1] == "ground-truth" and len(r) == 3]
+    _per_100m, sustained = [r for r in rows if r[1] == "ground-truth" and len(r) == 3]
     assert "#CA actions per 100 m driven" in report and "by a second detector" in report
     assert report.index("per 100 m driven") < report.index("by a second detector")
     assert float(sustained[2].split()[0]) <= float(table2[0][7].split()[0])  # never more
