@@ -339,8 +339,10 @@ def test_ca_actions_with_hysteresis_and_a_minimum_duration() -> None:
     dt = 0.1
     rng = np.random.default_rng(0)
     v = np.cumsum(rng.normal(0, 0.02, (400, 2)), axis=0)
-    # with release at the threshold and no minimum duration: the paper's count
-    assert ca_actions(v, dt, release=0.15, min_duration=0.0) == ca_actions(v, dt) > 5
+    # by default, the paper's count: the runs of steps above the threshold
+    above = np.linalg.norm(v[5:] - v[:-5], axis=1) / 0.5 > 0.15
+    runs = int(above[0]) + int(np.count_nonzero(above[1:] & ~above[:-1]))
+    assert ca_actions(v, dt) == ca_actions(v, dt, release=0.15, min_duration=0.0) == runs > 5
     # acceleration flickering about the threshold: 0.2 and 0.12 m/s², alternating
     w = 5  # steps of the 0.5 s window
     accel = np.where(np.arange(60) % 2 == 0, 0.2, 0.12)

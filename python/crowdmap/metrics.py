@@ -325,9 +325,6 @@ def ca_actions(
     if len(v) <= w:
         return 0
     accel = np.linalg.norm(v[w:] - v[:-w], axis=1) / (w * dt)
-    if release is None and min_duration == 0:
-        above = accel > threshold
-        return int(above[0]) + int(np.count_nonzero(above[1:] & ~above[:-1]))
     # steps an action must last (a hair below, so that 5 x 0.1 s makes 0.5 s)
     min_steps = math.ceil(min_duration / dt - 1e-9)
     count, start = 0, None
