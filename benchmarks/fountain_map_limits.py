@@ -24,6 +24,13 @@ with the navigation experiment's settings (both loops, 1,200 s):
 - ``robot, smoothed``: the robot's map, every cell without modes given those of its
   busiest neighbour (`NavigationConfig.borrow_neighbours`, the default: what Table 2
   drives on);
+- ``birdseye on robot's cells, smoothed``: that map, smoothed the same way;
+- ``within range, smoothed``: every pedestrian's movements that start within the
+  tracker's range (5 m) of the robot, in the same mapping episode: an ideal tracker, with
+  no occlusion, misses or noise, smoothed; ``beyond range on robot's cells, smoothed``:
+  the movements that start farther than that from the robot, kept in the cells the
+  robot's map watched, smoothed (the people that did not meet the robot, where the robot
+  looked);
 - ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
   filter (the default is 0.002).
 
@@ -57,6 +64,7 @@ from crowdmap.experiments.navigation import (
 from crowdmap.flowmap import FlowMap
 from crowdmap.geometry import wrap_angle
 from crowdmap.localization.localizer import FilterConfig
+from crowdmap.sim.birdseye import BirdsEyeCamera
 from crowdmap.sim.scene import load_scene
 from matplotlib.figure import Figure
 
@@ -83,6 +91,11 @@ VARIANTS = {
     "birdseye in the ring": Variant("birdseye in the ring"),
     "birdseye off the ring": Variant("birdseye off the ring"),
     "robot, smoothed": Variant("robot", smoothed=True),
+    "birdseye on robot's cells, smoothed": Variant("birdseye on robot's cells", smoothed=True),
+    "within range, smoothed": Variant("within range", smoothed=True),
+    "beyond range on robot's cells, smoothed": Variant(
+        "beyond range on robot's cells", smoothed=True
+    ),
     "alpha 0.001": Variant("robot", 0.001),
     "alpha 0.0005": Variant("robot", 0.0005),
 }
@@ -145,7 +158,8 @@ def in_ring(flow_map: FlowMap) -> np.ndarray:
 def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, FlowMap]:
     """The maps the variants `names` need (module docstring)."""
     scene = load_scene("fountain")
-    result = run_mapping(scene, seed, navigation_mapping_config(scene, seed, cfg))
+    mapping = navigation_mapping_config(scene, seed, cfg)
+    result = run_mapping(scene, seed, mapping)
     robot = result.robot_map
     maps = {"robot": robot, "birdseye": result.truth_map}
     cut = on_cells(result.truth_map, robot.watched, robot.coverage)
@@ -156,6 +170,14 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
     if "robot, twice as long" in names:
         longer = replace(cfg, mapping_duration=2 * cfg.mapping_duration)
         maps["robot, twice as long"] = mapping_stage(scene, seed, longer)
+    reach = cfg.episode.sensors.perception_range
+    if "within range" in names:  # the same episode again, recorded by an ideal tracker
+        camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
+        maps["within range"] = run_mapping(scene, seed, mapping, camera=camera).truth_map
+    if "beyond range on robot's cells" in names:
+        camera = BirdsEyeCamera(dt=1.0, around_robot=(np.nextafter(reach, np.inf), np.inf))
+        beyond = run_mapping(scene, seed, mapping, camera=camera).truth_map
+        maps["beyond range on robot's cells"] = on_cells(beyond, robot.watched, robot.coverage)
     return maps
 
 
@@ -288,10 +310,10 @@ def main() -> None:
         f"maps from mapping seed {args.mapping_seed}: goals of {len(seeds)} "
         "(median localization RMSE, m)"
     )
-    print(f"{'variant':28s} " + " ".join(f"{p:>18s}" for p in PLANNERS))
+    print(f"{'variant':40s} " + " ".join(f"{p:>18s}" for p in PLANNERS))
     for name in names:
         cells = (f"{goals.get((name, p), 0):3d} ({np.median(rmse[name, p]):.2f})" for p in PLANNERS)
-        print(f"{name:28s} " + " ".join(f"{c:>18s}" for c in cells))
+        print(f"{name:40s} " + " ".join(f"{c:>18s}" for c in cells))
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crowdmap.errors import InputError
 from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.sim.birdseye import BirdsEyeCamera
 from crowdmap.sim.episode import CrowdEpisode
@@ -54,6 +55,23 @@ def test_birdseye_camera_measures_true_movements():
     j = int(np.flatnonzero(truth.ids == same[0])[0])
     d = truth.xy[j] - truth0.xy[i]
     np.testing.assert_allclose(obs[0], [*truth0.xy[i], np.hypot(*d), np.arctan2(d[1], d[0])])
+
+
+def test_birdseye_camera_around_the_robot_keeps_a_distance_band():
+    episode = CrowdEpisode(load_scene("fountain"))
+    _, truth0 = episode.reset(seed=0)
+    everyone, band = BirdsEyeCamera(dt=1.0), BirdsEyeCamera(dt=1.0, around_robot=(1.0, 4.0))
+    everyone.add(truth0)
+    band.add(truth0)
+    for _ in range(10):
+        _, truth = episode.step([0.0, 0.0])
+        all_obs, kept = everyone.add(truth), band.add(truth)
+    r = np.hypot(*(all_obs[:, :2] - truth0.robot_pose[:2]).T)
+    inside = (r >= 1.0) & (r <= 4.0)
+    assert 0 < inside.sum() < len(all_obs)  # the band keeps some and drops some
+    np.testing.assert_array_equal(kept, all_obs[inside])
+    with pytest.raises(InputError, match="around_robot"):
+        BirdsEyeCamera(around_robot=(3.0, 1.0))
 
 
 def crowdmap(*args: str | Path) -> subprocess.CompletedProcess[str]:

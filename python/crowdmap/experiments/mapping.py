@@ -125,6 +125,7 @@ def run_mapping(
     seed: int,
     config: MappingConfig | None = None,
     progress: Callable[[float], None] | None = None,
+    camera: BirdsEyeCamera | None = None,
 ) -> MappingResult:
     """Run the mapping experiment once.
 
@@ -139,6 +140,10 @@ def run_mapping(
         Durations and settings.
     progress
         Called with the simulated time after every simulated second.
+    camera
+        What the truth map (``truth_map``) records during the mapping run: by default
+        every pedestrian (``BirdsEyeCamera(dt=1.0)``); the testing windows always record
+        everyone.
     """
     cfg = config or MappingConfig()
     positive(cfg.mapping_duration, "mapping_duration")
@@ -156,7 +161,7 @@ def run_mapping(
 
     robot_mapper, truth_mapper = new_mapper(), new_mapper()
     drive = Drive({}, obs.odometry)
-    camera = BirdsEyeCamera(dt=1.0)
+    camera = camera or BirdsEyeCamera(dt=1.0)
     camera.add(truth)
     dt = episode.dt
     steps = round(cfg.mapping_duration / dt)

@@ -1,4 +1,5 @@
-"""The paper's imaginary bird's-eye camera: every pedestrian's movements, exactly."""
+"""The paper's imaginary bird's-eye camera: every pedestrian's movements, exactly (or, as an
+ideal tracker, those of every pedestrian within a distance band of the robot)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crowdmap._validation import positive
+from crowdmap.errors import InputError
 from crowdmap.sim.episode import Truth
 
 
@@ -21,10 +23,24 @@ class BirdsEyeCamera:
     ----------
     dt
         Window length, s; a multiple of the episode's step.
+    around_robot
+        (near, far), m: keep only the movements that start between `near` and `far`
+        (inclusive) from the robot's position at the window's start: an ideal tracker
+        (no occlusion, misses or noise) of range `far`, for telling what a robot's
+        tracker misses from what its range and presence decide. None (default): everyone.
     """
 
-    def __init__(self, dt: float = 1.0) -> None:
+    def __init__(self, dt: float = 1.0, around_robot: tuple[float, float] | None = None) -> None:
         self.dt = positive(dt, "dt")
+        if around_robot is not None:
+            near, far = (float(v) for v in around_robot)
+            if not 0.0 <= near <= far:
+                raise InputError(
+                    "around_robot: expected (near, far) with 0 <= near <= far, "
+                    f"got {around_robot!r}"
+                )
+            around_robot = (near, far)
+        self.around_robot = around_robot
         self._last: Truth | None = None
 
     def add(self, truth: Truth) -> NDArray[np.float64]:
@@ -37,5 +53,10 @@ class BirdsEyeCamera:
         _, a, b = np.intersect1d(self._last.ids, truth.ids, assume_unique=True, return_indices=True)
         start = self._last.xy[a]
         d = truth.xy[b] - start
+        out = np.column_stack((start, np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0])))
+        if self.around_robot is not None:
+            near, far = self.around_robot
+            r = np.hypot(*(start - self._last.robot_pose[:2]).T)
+            out = out[(r >= near) & (r <= far)]
         self._last = truth
-        return np.column_stack((start, np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0])))
+        return out
