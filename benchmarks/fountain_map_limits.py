@@ -12,7 +12,8 @@ the median localization RMSE. All maps come from one mapping run of ``--mapping-
 with the navigation experiment's settings (both loops, 1,200 s):
 
 - ``robot``: the navigation map, the robot's own, as mapped (Table 2 drives on it smoothed);
-- ``robot, twice as long``: the same loops mapped for 2,400 s;
+- ``robot, twice as long``: the same loops mapped for 2,400 s (and ``..., smoothed``);
+  ``robot, four times as long, smoothed``: mapped for 4,800 s, smoothed;
 - ``birdseye``: every pedestrian's movements in the same mapping run (as a fixed
   overhead camera would record them, no tracker);
 - ``birdseye on robot's cells``: the bird's-eye map kept only in the cells the robot's
@@ -40,8 +41,9 @@ how far apart the two directions are and the ratios of their concentrations and 
 off the ring, how many watched cells hold 3 movements or fewer and how far the modes'
 directions are apart; and how far the bird's-eye flow turns from the ring's tangent at
 each radius. An empty seed range (``--seeds 100 100``) stops there; ``--plot`` draws the
-directions' differences per cell. The maps take about 5 minutes, the runs 4 to 5 minutes
-per variant, with 2 workers on the machine of the README.
+directions' differences per cell. The maps take about 5 minutes (each map from a
+longer or re-recorded mapping run adds 2 to 8), the runs 4 to 5 minutes per variant, with
+2 workers on the machine of the README.
 """
 
 from __future__ import annotations
@@ -86,6 +88,8 @@ class Variant:
 VARIANTS = {
     "robot": Variant("robot"),
     "robot, twice as long": Variant("robot, twice as long"),
+    "robot, twice as long, smoothed": Variant("robot, twice as long", smoothed=True),
+    "robot, four times as long, smoothed": Variant("robot, four times as long", smoothed=True),
     "birdseye": Variant("birdseye"),
     "birdseye on robot's cells": Variant("birdseye on robot's cells"),
     "birdseye in the ring": Variant("birdseye in the ring"),
@@ -167,9 +171,10 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
     maps["birdseye on robot's cells"] = cut
     maps["birdseye in the ring"] = mix(cut, robot, ring)
     maps["birdseye off the ring"] = mix(robot, cut, ring)
-    if "robot, twice as long" in names:
-        longer = replace(cfg, mapping_duration=2 * cfg.mapping_duration)
-        maps["robot, twice as long"] = mapping_stage(scene, seed, longer)
+    for factor, name in ((2, "robot, twice as long"), (4, "robot, four times as long")):
+        if name in names:
+            longer = replace(cfg, mapping_duration=factor * cfg.mapping_duration)
+            maps[name] = mapping_stage(scene, seed, longer)
     reach = cfg.episode.sensors.perception_range
     if "within range" in names:  # the same episode again, recorded by an ideal tracker
         camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
@@ -182,8 +187,8 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
 
 
 def compare_modes(maps: dict[str, FlowMap]) -> None:
-    """Print the ring's cell-by-cell comparison of each robot map with the bird's-eye one
-    (module docstring)."""
+    """Print the ring's cell-by-cell comparison of each robot map (and the ideal tracker's)
+    with the bird's-eye one (module docstring)."""
     bird = maps["birdseye"]
     dx, dy = from_centre(bird)
     radius = np.hypot(dx, dy)
@@ -192,11 +197,13 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
     print(f"ring cells ({RING[0]:g}-{RING[1]:g} m from the centre), each robot map against the")
     print("bird's-eye one where both have one mode: direction difference (median, 90th")
     print("percentile), concentration and speed ratio (medians), movements per cell (median)")
-    for name in ("robot", "robot, twice as long"):
+    for name in ("robot", "robot, twice as long", "robot, four times as long", "within range"):
         if name not in maps:
             continue
         robot = maps[name]
-        watched = ring & robot.watched
+        # the ideal tracker's map records no watch time: compare it on the robot's cells
+        looked = maps["robot"].watched if name == "within range" else robot.watched
+        watched = ring & looked
         one = watched & (robot.n_modes == 1) & (n_bird == 1)
         diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))[one]
         kappa = (robot.mode_kappa[..., 0] / bird.mode_kappa[..., 0])[one]
@@ -208,7 +215,7 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
             f"{np.median(robot.cell_count[watched]):.0f} (bird's-eye "
             f"{np.median(bird.cell_count[watched]):.0f})"
         )
-        off = robot.watched & ~ring
+        off = looked & ~ring
         moded = off & (robot.n_modes > 0) & (n_bird > 0)
         diff = np.abs(wrap_angle(robot.mode_angle[..., 0] - bird.mode_angle[..., 0]))[moded]
         sparse = np.mean(robot.cell_count[off] <= 3)
