@@ -8,8 +8,10 @@ Run from the repository root::
 Every variant drives CrowdLocalizer with the three planners on the same crowd seeds (100
 to 123 by default, not the reported 0-49; task = seed mod 4, as in Table 2's turn-taking)
 and counts the goals reached (the true pose within 0.5 m of the goal, no collision) and
-the median localization RMSE. All maps come from one mapping run of ``--mapping-seed``
-with the navigation experiment's settings (both loops, 1,200 s):
+the median localization RMSE; then, run by run, how many runs each variant won and lost
+against the first one listed, with the exact McNemar p-value. All maps come from one
+mapping run of ``--mapping-seed`` with the navigation experiment's settings (both loops,
+1,200 s):
 
 - ``robot``: the navigation map, the robot's own, as mapped (Table 2 drives on it smoothed);
 - ``robot, twice as long``: the same loops mapped for 2,400 s (and ``..., smoothed``);
@@ -69,6 +71,7 @@ from crowdmap.localization.localizer import FilterConfig
 from crowdmap.sim.birdseye import BirdsEyeCamera
 from crowdmap.sim.scene import load_scene
 from matplotlib.figure import Figure
+from scipy.stats import binomtest
 
 PLANNERS = ("astar-shortest", "astar-social", "crowdplanner")
 CENTRE = np.array([25.0, 25.0])  # the fountain's centre in the built-in scene, m
@@ -270,8 +273,8 @@ def _share(maps: dict[str, FlowMap]) -> None:
     _MAPS.update(maps)
 
 
-def drive(job: tuple[str, str, int]) -> tuple[str, str, bool, float]:
-    """One CrowdLocalizer run: (variant, planner, success, localization RMSE m)."""
+def drive(job: tuple[str, str, int]) -> tuple[str, str, int, bool, float]:
+    """One CrowdLocalizer run: (variant, planner, seed, success, localization RMSE m)."""
     name, planner, seed = job
     variant = VARIANTS[name]
     cfg = replace(
@@ -282,7 +285,7 @@ def drive(job: tuple[str, str, int]) -> tuple[str, str, bool, float]:
     scene = load_scene("fountain")
     task = seed % len(scene.robot.tasks)
     run = run_navigation(scene, _MAPS[variant.map], "crowd", planner, task, seed, cfg)
-    return name, planner, run.success, float(run.metrics["localization_rmse"])
+    return name, planner, seed, run.success, float(run.metrics["localization_rmse"])
 
 
 def main() -> None:
@@ -306,12 +309,14 @@ def main() -> None:
     jobs = [(n, p, s) for n in names for p in PLANNERS for s in seeds]
     goals: dict[tuple[str, str], int] = {}
     rmse: dict[tuple[str, str], list[float]] = {}
+    success: dict[tuple[str, str, int], bool] = {}
     # spawn, not fork: the core's thread pool does not survive a fork
     spawn = mp.get_context("spawn")
     with ProcessPoolExecutor(args.workers, spawn, _share, (_MAPS,)) as pool:
-        for name, planner, ok, err in pool.map(drive, jobs):
+        for name, planner, seed, ok, err in pool.map(drive, jobs):
             goals[name, planner] = goals.get((name, planner), 0) + int(ok)
             rmse.setdefault((name, planner), []).append(err)
+            success[name, planner, seed] = ok
     print(
         f"fountain, CrowdLocalizer, crowd seeds {seeds.start}-{seeds.stop - 1}, "
         f"maps from mapping seed {args.mapping_seed}: goals of {len(seeds)} "
@@ -321,6 +326,17 @@ def main() -> None:
     for name in names:
         cells = (f"{goals.get((name, p), 0):3d} ({np.median(rmse[name, p]):.2f})" for p in PLANNERS)
         print(f"{name:40s} " + " ".join(f"{c:>18s}" for c in cells))
+    # Runs change outcome both ways between variants (a different map or filter changes
+    # every particle's weights, so a run's course diverges): pair them by run.
+    first = names[0]
+    for name in names[1:]:
+        pairs = [(success[first, p, s], success[name, p, s]) for p in PLANNERS for s in seeds]
+        won = sum(b and not a for a, b in pairs)
+        lost = sum(a and not b for a, b in pairs)
+        p_value = binomtest(won, won + lost).pvalue if won + lost else 1.0
+        print(
+            f"{name} against {first}: {won} runs won, {lost} lost (exact McNemar p {p_value:.2g})"
+        )
 
 
 if __name__ == "__main__":
