@@ -70,8 +70,9 @@ def test_birdseye_camera_around_the_robot_keeps_a_distance_band():
     inside = (r >= 1.0) & (r <= 4.0)
     assert 0 < inside.sum() < len(all_obs)  # the band keeps some and drops some
     np.testing.assert_array_equal(kept, all_obs[inside])
-    with pytest.raises(InputError, match="around_robot"):
-        BirdsEyeCamera(around_robot=(3.0, 1.0))
+    for bad in ((3.0, 1.0), (-1.0, 2.0), (float("nan"), 2.0), (1.0, 2.0, 3.0)):
+        with pytest.raises(InputError, match="around_robot"):
+            BirdsEyeCamera(around_robot=bad)
 
 
 def crowdmap(*args: str | Path) -> subprocess.CompletedProcess[str]:

@@ -33,7 +33,8 @@ class BirdsEyeCamera:
     def __init__(self, dt: float = 1.0, around_robot: tuple[float, float] | None = None) -> None:
         self.dt = positive(dt, "dt")
         if around_robot is not None:
-            near, far = (float(v) for v in around_robot)
+            band = np.asarray(around_robot, dtype=np.float64).reshape(-1)
+            near, far = (float(band[0]), float(band[-1])) if band.size == 2 else (-1.0, -1.0)
             if not 0.0 <= near <= far:
                 raise InputError(
                     "around_robot: expected (near, far) with 0 <= near <= far, "
