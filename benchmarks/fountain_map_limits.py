@@ -32,8 +32,8 @@ mapping run of ``--mapping-seed`` with the navigation experiment's settings (bot
   tracker's range (5 m) of the robot, in the same mapping episode: an ideal tracker, with
   no occlusion, misses or noise, smoothed; ``beyond range on robot's cells, smoothed``:
   the movements that start farther than that from the robot, kept in the cells the
-  robot's map watched, smoothed (the people that did not meet the robot, where the robot
-  looked);
+  robot's map watched, smoothed (what happened where the robot looked while it was
+  elsewhere);
 - ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
   filter (the default is 0.002).
 
