@@ -30,7 +30,8 @@ mapping run of ``--mapping-seed`` with the navigation experiment's settings (bot
 - ``birdseye on robot's cells, smoothed``: that map, smoothed the same way;
 - ``within range, smoothed``: every pedestrian's movements that start within the
   tracker's range (5 m) of the robot, in the same mapping episode: an ideal tracker, with
-  no occlusion, misses or noise, smoothed; ``beyond range on robot's cells, smoothed``:
+  no occlusion, misses or noise, smoothed (``within range, four times as long,
+  smoothed``: the same over the 4,800 s mapping run); ``beyond range on robot's cells, smoothed``:
   the movements that start farther than that from the robot, kept in the cells the
   robot's map watched, smoothed (what happened where the robot looked while it was
   elsewhere);
@@ -100,6 +101,9 @@ VARIANTS = {
     "robot, smoothed": Variant("robot", smoothed=True),
     "birdseye on robot's cells, smoothed": Variant("birdseye on robot's cells", smoothed=True),
     "within range, smoothed": Variant("within range", smoothed=True),
+    "within range, four times as long, smoothed": Variant(
+        "within range, four times as long", smoothed=True
+    ),
     "beyond range on robot's cells, smoothed": Variant(
         "beyond range on robot's cells", smoothed=True
     ),
@@ -182,6 +186,13 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
     if "within range" in names:  # the same episode again, recorded by an ideal tracker
         camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
         maps["within range"] = run_mapping(scene, seed, mapping, camera=camera).truth_map
+    if "within range, four times as long" in names:
+        longer = replace(cfg, mapping_duration=4 * cfg.mapping_duration)
+        camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
+        four = navigation_mapping_config(scene, seed, longer)
+        maps["within range, four times as long"] = run_mapping(
+            scene, seed, four, camera=camera
+        ).truth_map
     if "beyond range on robot's cells" in names:
         camera = BirdsEyeCamera(dt=1.0, around_robot=(np.nextafter(reach, np.inf), np.inf))
         beyond = run_mapping(scene, seed, mapping, camera=camera).truth_map
