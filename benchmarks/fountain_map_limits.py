@@ -45,8 +45,8 @@ off the ring, how many watched cells hold 3 movements or fewer and how far the m
 directions are apart; and how far the bird's-eye flow turns from the ring's tangent at
 each radius. An empty seed range (``--seeds 100 100``) stops there; ``--plot`` draws the
 directions' differences per cell. The maps take about 5 minutes (each map from a
-longer or re-recorded mapping run adds 2 to 8), the runs 4 to 5 minutes per variant, with
-2 workers on the machine of the README.
+longer or re-recorded mapping run adds 3 to 15), the runs 4 to 5 minutes per variant,
+with 2 workers on the machine of the README.
 """
 
 from __future__ import annotations
