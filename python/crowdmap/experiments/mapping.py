@@ -161,7 +161,8 @@ def run_mapping(
 
     robot_mapper, truth_mapper = new_mapper(), new_mapper()
     drive = Drive({}, obs.odometry)
-    camera = camera or BirdsEyeCamera(dt=1.0)
+    if camera is None:
+        camera = BirdsEyeCamera(dt=1.0)
     camera.add(truth)
     dt = episode.dt
     steps = round(cfg.mapping_duration / dt)

@@ -34,13 +34,12 @@ class BirdsEyeCamera:
         self.dt = positive(dt, "dt")
         if around_robot is not None:
             band = np.asarray(around_robot, dtype=np.float64).reshape(-1)
-            near, far = (float(band[0]), float(band[-1])) if band.size == 2 else (-1.0, -1.0)
-            if not 0.0 <= near <= far:
+            if band.size != 2 or not 0.0 <= band[0] <= band[1]:
                 raise InputError(
                     "around_robot: expected (near, far) with 0 <= near <= far, "
                     f"got {around_robot!r}"
                 )
-            around_robot = (near, far)
+            around_robot = (float(band[0]), float(band[1]))
         self.around_robot = around_robot
         self._last: Truth | None = None
 
