@@ -35,6 +35,14 @@ mapping run of ``--mapping-seed`` with the navigation experiment's settings (bot
   the movements that start farther than that from the robot, kept in the cells the
   robot's map watched, smoothed (what happened where the robot looked while it was
   elsewhere);
+- ``tracker without noise, smoothed``, ``tracker without occlusion by people, smoothed``,
+  ``tracker without occlusion by walls, smoothed``, ``tracker without misses, smoothed``:
+  the robot's map of the same route and crowd (the route the default tracker's first
+  mapping run gave), recorded by its tracker with one effect turned off (position noise
+  0, nobody hidden by nearer people, nobody hidden by walls and obstacles, detection
+  probability 1), smoothed; ``tracker without noise, four times as long, smoothed`` and
+  ``tracker without occlusion by people, four times as long, smoothed``: the same over the
+  4,800 s mapping run;
 - ``alpha 0.001``, ``alpha 0.0005``: the robot's map with less motion noise in the
   filter (the default is 0.002).
 
@@ -107,8 +115,31 @@ VARIANTS = {
     "beyond range on robot's cells, smoothed": Variant(
         "beyond range on robot's cells", smoothed=True
     ),
+    "tracker without noise, smoothed": Variant("tracker without noise", smoothed=True),
+    "tracker without occlusion by people, smoothed": Variant(
+        "tracker without occlusion by people", smoothed=True
+    ),
+    "tracker without occlusion by walls, smoothed": Variant(
+        "tracker without occlusion by walls", smoothed=True
+    ),
+    "tracker without misses, smoothed": Variant("tracker without misses", smoothed=True),
+    "tracker without noise, four times as long, smoothed": Variant(
+        "tracker without noise, four times as long", smoothed=True
+    ),
+    "tracker without occlusion by people, four times as long, smoothed": Variant(
+        "tracker without occlusion by people, four times as long", smoothed=True
+    ),
     "alpha 0.001": Variant("robot", 0.001),
     "alpha 0.0005": Variant("robot", 0.0005),
+}
+
+
+#: The robot's tracker with one of its effects turned off (`crowdmap.sim.episode.SensorConfig`).
+TRACKER_CHANGES: dict[str, dict[str, float | bool]] = {
+    "tracker without noise": {"position_noise": 0.0},
+    "tracker without occlusion by people": {"occlude_people": False},
+    "tracker without occlusion by walls": {"occlude_static": False},
+    "tracker without misses": {"detection_probability": 1.0},
 }
 
 
@@ -193,6 +224,17 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
         maps["within range, four times as long"] = run_mapping(
             scene, seed, four, camera=camera
         ).truth_map
+    for name, change in TRACKER_CHANGES.items():
+        for factor, suffix in ((1, ""), (4, ", four times as long")):
+            if name + suffix not in names:
+                continue
+            # the same route and crowd, seen by a tracker without one effect
+            longer = replace(cfg, mapping_duration=factor * cfg.mapping_duration)
+            base = navigation_mapping_config(scene, seed, longer) if factor > 1 else mapping
+            sensors = replace(base.episode.sensors, **change)
+            episode = replace(base.episode, sensors=sensors)
+            recorded = run_mapping(scene, seed, replace(base, episode=episode))
+            maps[name + suffix] = recorded.robot_map
     if "beyond range on robot's cells" in names:
         camera = BirdsEyeCamera(dt=1.0, around_robot=(np.nextafter(reach, np.inf), np.inf))
         beyond = run_mapping(scene, seed, mapping, camera=camera).truth_map
@@ -211,9 +253,8 @@ def compare_modes(maps: dict[str, FlowMap]) -> None:
     print(f"ring cells ({RING[0]:g}-{RING[1]:g} m from the centre), each robot map against the")
     print("bird's-eye one where both have one mode: direction difference (median, 90th")
     print("percentile), concentration and speed ratio (medians), movements per cell (median)")
-    for name in ("robot", "robot, twice as long", "robot, four times as long", "within range"):
-        if name not in maps:
-            continue
+    robots = ("robot", "robot, twice as long", "robot, four times as long", "within range")
+    for name in [n for n in maps if n in robots or n.startswith("tracker without")]:
         robot = maps[name]
         # the ideal tracker's map records no watch time: compare it on the robot's cells
         looked = maps["robot"].watched if name == "within range" else robot.watched
