@@ -67,10 +67,9 @@ from pathlib import Path
 
 import numpy as np
 from crowdmap._files import save_figure
-from crowdmap.experiments.mapping import run_mapping
+from crowdmap.experiments.mapping import MappingConfig, run_mapping
 from crowdmap.experiments.navigation import (
     NavigationConfig,
-    mapping_stage,
     navigation_mapping_config,
     run_navigation,
 )
@@ -200,7 +199,17 @@ def in_ring(flow_map: FlowMap) -> np.ndarray:
 def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, FlowMap]:
     """The maps the variants `names` need (module docstring)."""
     scene = load_scene("fountain")
-    mapping = navigation_mapping_config(scene, seed, cfg)
+    # A mapping run's route comes from a first mapping run of the same length (the costly
+    # part of a long map): made once per length and shared by every map of that length.
+    configs: dict[int, MappingConfig] = {}
+
+    def mapping_for(factor: int) -> MappingConfig:
+        if factor not in configs:
+            longer = replace(cfg, mapping_duration=factor * cfg.mapping_duration)
+            configs[factor] = navigation_mapping_config(scene, seed, longer)
+        return configs[factor]
+
+    mapping = mapping_for(1)
     result = run_mapping(scene, seed, mapping)
     robot = result.robot_map
     maps = {"robot": robot, "birdseye": result.truth_map}
@@ -211,30 +220,20 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
     maps["birdseye off the ring"] = mix(robot, cut, ring)
     for factor, name in ((2, "robot, twice as long"), (4, "robot, four times as long")):
         if name in names:
-            longer = replace(cfg, mapping_duration=factor * cfg.mapping_duration)
-            maps[name] = mapping_stage(scene, seed, longer)
+            maps[name] = run_mapping(scene, seed, mapping_for(factor)).robot_map
     reach = cfg.episode.sensors.perception_range
-    if "within range" in names:  # the same episode again, recorded by an ideal tracker
-        camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
-        maps["within range"] = run_mapping(scene, seed, mapping, camera=camera).truth_map
-    if "within range, four times as long" in names:
-        longer = replace(cfg, mapping_duration=4 * cfg.mapping_duration)
-        camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
-        four = navigation_mapping_config(scene, seed, longer)
-        maps["within range, four times as long"] = run_mapping(
-            scene, seed, four, camera=camera
-        ).truth_map
+    for factor, name in ((1, "within range"), (4, "within range, four times as long")):
+        if name in names:  # the same episode again, recorded by an ideal tracker
+            camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
+            maps[name] = run_mapping(scene, seed, mapping_for(factor), camera=camera).truth_map
     for name, change in TRACKER_CHANGES.items():
         for factor, suffix in ((1, ""), (4, ", four times as long")):
-            if name + suffix not in names:
-                continue
-            # the same route and crowd, seen by a tracker without one effect
-            longer = replace(cfg, mapping_duration=factor * cfg.mapping_duration)
-            base = navigation_mapping_config(scene, seed, longer) if factor > 1 else mapping
-            sensors = replace(base.episode.sensors, **change)
-            episode = replace(base.episode, sensors=sensors)
-            recorded = run_mapping(scene, seed, replace(base, episode=episode))
-            maps[name + suffix] = recorded.robot_map
+            if name + suffix in names:  # the same route and crowd, one tracker effect off
+                base = mapping_for(factor)
+                sensors = replace(base.episode.sensors, **change)
+                episode = replace(base.episode, sensors=sensors)
+                recorded = run_mapping(scene, seed, replace(base, episode=episode))
+                maps[name + suffix] = recorded.robot_map
     if "beyond range on robot's cells" in names:
         camera = BirdsEyeCamera(dt=1.0, around_robot=(np.nextafter(reach, np.inf), np.inf))
         beyond = run_mapping(scene, seed, mapping, camera=camera).truth_map
