@@ -430,7 +430,8 @@ impl CellStore {
                 speed_std[[i, j, k]] = m.speed_std[k];
                 kappa[[i, j, k]] = if k >= m.n {
                     f64::NAN
-                } else if m.members[k] > 0 {
+                } else if m.members[k] >= 2 {
+                    // one member's resultant is 1 whatever the spread: no estimate
                     kappa_from_resultant(m.resultant[k], m.members[k] as f64)
                 } else {
                     default_kappa

@@ -12,6 +12,7 @@ import pytest
 from _maps import MAP_LAYERS
 from crowdmap import CrowdMapper, FlowMap, InputError, observations_from_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
+from crowdmap.flowmap import DEFAULT_KAPPA, DEFAULT_SPEED_STD, KAPPA_MAX
 from crowdmap.geometry import angle_difference, wrap_angle
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -943,6 +944,23 @@ def test_the_one_pass_recluster_is_the_samples_taken_out(settings):
     assert np.array_equal(np.isnan(one_pass.mode_kappa), np.isnan(taken.mode_kappa))
     np.testing.assert_allclose(one_pass.mode_kappa, taken.mode_kappa, rtol=1e-12)
     assert one_pass.n_modes.max() >= 2
+
+
+@pytest.mark.parametrize("fused", [True, False], ids=["recluster", "samples-taken-out"])
+def test_a_mode_of_one_movement_gets_the_default_spread_not_the_largest(fused):
+    """One direction's resultant length is 1 whatever the flow's spread: a mode with a
+    single member gets the default concentration and speed std, as a mode with none
+    does, while a mode of several close directions keeps its measured concentration."""
+    east = [[0.5, 0.5, 1.0, a] for a in (-0.1, 0.0, 0.05, 0.1)]
+    obs = np.array([*east, [0.5, 0.5, 1.5, np.pi]])
+    m = CrowdMapper(resolution=1.0, seed=0)
+    if not fused:
+        m._cluster_dirty = m._cluster_taken  # type: ignore[method-assign]
+    fm = m.fit(obs).flow_map()
+    assert fm.mode_count[0, 0, :2].tolist() == [4, 1]
+    assert fm.mode_kappa[0, 0, 1] == DEFAULT_KAPPA
+    assert fm.mode_speed_std[0, 0, 1] == DEFAULT_SPEED_STD
+    assert 2 * DEFAULT_KAPPA < fm.mode_kappa[0, 0, 0] < KAPPA_MAX
 
 
 def test_recluster_refuses_a_dirty_cell_off_the_layers_and_keeps_it():

@@ -416,7 +416,7 @@ class CellStore:
         seeded from `seed` and its key as `crowdmap.mapper._cell_seeds` does) and
         `cell_modes` on the cells with at least `min_observations` samples, the von Mises
         concentrations of `crowdmap.flowmap.kappa_from_resultant` (`default_kappa` for a
-        mode without members; their powers round as libm's, not numpy's, which can move
+        mode with fewer than two members; their powers round as libm's, not numpy's, which can move
         them by a relative 1e-13), and the
         other cells' modes removed (NaN, count 0), without handing the samples to Python.
 

@@ -70,8 +70,9 @@ FORMAT_VERSION = 2
 DEFAULT_DIRECTION_STD = 0.5
 #: Speed standard deviation assumed likewise, m/s.
 DEFAULT_SPEED_STD = 0.3
-#: Largest concentration stored (circular std about 0.1 rad, 5.7 degrees): one or two
-#: identical directions would otherwise give an infinite kappa.
+#: Largest concentration stored (circular std about 0.1 rad, 5.7 degrees): identical
+#: directions would otherwise give an infinite kappa. (A mode of one direction has no
+#: measured spread and gets `DEFAULT_KAPPA` from the mapper instead.)
 KAPPA_MAX = 100.0
 #: Smallest speed std stored, m/s (a mode of identical speeds would give 0).
 SPEED_STD_MIN = 0.05

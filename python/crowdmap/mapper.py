@@ -12,6 +12,10 @@ assignment): the von Mises concentration of their directions about the mode's di
 (`crowdmap.flowmap.kappa_from_resultant` of the mean of cos(theta_i - mode angle), with
 Best and Fisher's small-sample correction, capped at `crowdmap.flowmap.KAPPA_MAX`) and the
 standard deviation of their speeds (ddof 1, at least `crowdmap.flowmap.SPEED_STD_MIN`).
+A mode with fewer than two members has no measured spread (one direction's resultant is 1
+whatever the flow's spread, and one speed has no deviation), so it gets the defaults
+`crowdmap.flowmap.DEFAULT_KAPPA` and `crowdmap.flowmap.DEFAULT_SPEED_STD`, not the
+largest concentration.
 Both come from the same bounded sample as the modes, so they too are the same however the
 observations were split into `partial_fit` chunks.
 
@@ -746,7 +750,7 @@ class CrowdMapper:
             min_speed_std=SPEED_STD_MIN,
         )
         present = count > 0
-        kappa = np.where(members > 0, kappa_from_resultant(resultant, members), DEFAULT_KAPPA)
+        kappa = np.where(members >= 2, kappa_from_resultant(resultant, members), DEFAULT_KAPPA)
         kappa[~present] = np.nan
         rows, cols = keys[:, 0] - layers.row0, keys[:, 1] - layers.col0
         layers.write(rows, cols, angle, speed, weight, count, kappa, speed_std)
