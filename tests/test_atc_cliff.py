@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import crowdmap
-from crowdmap import CrowdMapper
+from crowdmap import CrowdMapper, FlowMap, observations_from_tracks
 from crowdmap.cliff import EIGEN_FLOOR, CliffMap, write_cliff
 from crowdmap.datasets import read_tracks
 from crowdmap.errors import InputError
@@ -46,7 +46,10 @@ def test_atc_reader_reads_both_layouts_in_metres(tmp_path: Path) -> None:
         (["100,7,1,2,1,0", "101,7,2,2"], r"bad\.csv:2: expected 6 columns"),
         (["100,7,1,2,1,0,0"], r"bad\.csv:1: expected 6 or 8 columns"),
         (["100,7,1,nan,1,0"], r"bad\.csv:1: expected finite numbers"),
-        (["101,7,1,2,1,0", "100,7,2,2,1,0"], r"bad\.csv:2: time goes backwards"),
+        (
+            ["101,7,1,2,1,0", "100,7,2,2,1,0"],
+            r"bad\.csv:2: time goes backwards .* \(frame 100\.0 after 101\.0 on line 1\)",
+        ),
         (["100,7,1,2,1,0", "100,7,1,2,1,0"], r"bad\.csv:2: time goes backwards or repeats"),
     ],
 )
@@ -153,6 +156,47 @@ def test_held_out_nll_and_the_grid_origin() -> None:
         CrowdMapper(extent=(0, 0, 5, 5), origin=(0.5, 0.5))
 
 
+def test_the_cli_writes_a_cliff_map_and_scores_one_with_its_own_density(
+    tmp_path: Path,
+) -> None:
+    # two walkers a second apart east along y = 0.5 and y = 1.5, 1.2 m/s, 40 s each
+    t = np.arange(40.0)
+    rows = [
+        f"{ti},{pid},{1.2 * ti % 6:.3f},{y},1.2,0.0" for pid, y in ((1, 0.5), (2, 1.5)) for ti in t
+    ]
+    data = _atc_rows(tmp_path / "east.csv", rows)
+    npz, csv = tmp_path / "m.npz", tmp_path / "sub" / "m.csv"
+    res = crowdmap(
+        "map", data, "--format", "atc", "--origin=-0.5,-0.5", "--out", npz, "--cliff", csv
+    )
+    assert res.returncode == 0, res.stderr
+    assert f"{csv}: CLiFF-map CSV" in res.stdout
+    cliff = CliffMap.read(csv)
+    both = [
+        json.loads(crowdmap("evaluate-map", m, data, "--format", "atc", "--json").stdout)
+        for m in (npz, csv)
+    ]
+    obs = observations_from_tracks(read_tracks(data, "atc"), dt=1.0)
+    own = held_out_score(cliff.to_flow_map(), obs, density=cliff)
+    assert both[1]["nll"] == pytest.approx(own.nll, rel=1e-12)
+    # the CSV is scored with the semi-wrapped normals, not with the map's von Mises modes
+    native = held_out_score(FlowMap.load(npz), obs, min_speed=0.2)
+    assert both[0]["nll"] == pytest.approx(native.nll, rel=1e-12)
+    assert both[1]["nll"] != pytest.approx(both[0]["nll"], rel=1e-6)
+    assert both[1]["q"] == pytest.approx(both[0]["q"]) and both[1]["repaired_covariances"] == 0
+    # a CLiFF-map read at the wrong cell size is refused, naming the line
+    off = _cliff(tmp_path, ["0,0,1,0,0.1,0,0,0.1,1,5", "1,0.5,1,0,0.1,0,0,0.1,1,5"])
+    res = crowdmap("evaluate-map", off, data, "--format", "atc")
+    assert (
+        res.returncode == 2 and "map.csv:2: cell centre (1, 0.5) is not on the grid" in res.stderr
+    )
+    assert "Traceback" not in res.stderr
+    res = crowdmap("evaluate-map", off, data, "--format", "atc", "--cliff-resolution", "0.5")
+    assert res.returncode == 0, res.stderr
+    res = crowdmap("evaluate-map", off, data, "--format", "atc", "--cliff-resolution", "0")
+    assert res.returncode == 2 and "--cliff-resolution: expected a cell side > 0 m" in res.stderr
+
+
 @pytest.mark.slow
 @needs_atc
 def test_map_and_evaluate_an_atc_hour_on_cliffs_grid(tmp_path: Path) -> None:
@@ -166,6 +210,21 @@ def test_map_and_evaluate_an_atc_hour_on_cliffs_grid(tmp_path: Path) -> None:
     assert score["coverage"] > 0.9 and 0 < score["nll"] < 5 and score["q"] > 0.5
     cliff = CliffMap.read(ATC / "cliff_online/atc_1024_10_11.csv")
     assert np.allclose(cliff.center % 1.0, 0.0)
+    res = crowdmap(
+        "evaluate-map",
+        ATC / "cliff_online/atc_1024_10_11.csv",
+        test,
+        "--format",
+        "atc",
+        "--min-speed",
+        "0.2",
+        "--json",
+    )
+    assert res.returncode == 0, res.stderr
+    theirs = json.loads(res.stdout)
+    assert theirs["coverage"] > 0.99 and theirs["n_observations"] == score["n_observations"]
+    assert theirs["repaired_covariances"] == cliff.n_repaired > 0
+    assert np.isfinite(theirs["nll"]) and theirs["nll"] > score["nll"]
     res = crowdmap("map", train, "--format", "atc", "--origin", "1,nan", "--out", out)
     assert res.returncode == 2 and "--origin: expected finite X,Y" in res.stderr
 

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
 
+from crowdmap._files import atomic_write
 from crowdmap._validation import as_array
 from crowdmap.datasets._table import read_table
 from crowdmap.errors import InputError, file_error
@@ -85,7 +86,8 @@ class CliffMap:
 
     @classmethod
     def read(cls, path: str | PathLike[str], resolution: float = 1.0) -> CliffMap:
-        """Read a CLiFF-map CSV (see the module docstring).
+        """Read a CLiFF-map CSV (see the module docstring) of `resolution` m cells (the
+        published ATC maps': 1 m).
 
         A covariance that is symmetric with variances >= 0 but not positive definite
         (rounding in the file) is repaired: its eigenvalues are raised to `EIGEN_FLOOR`.
@@ -93,12 +95,28 @@ class CliffMap:
         Raises
         ------
         InputError
-            ``path:line: ...`` for a row without 10 finite numbers, a covariance that is not
-            symmetric or has a negative variance, a negative weight, or a cell whose weights
-            sum to 0. Weights that do not sum to 1 in a cell are rescaled.
+            ``path:line: ...`` for a row without 10 finite numbers, a cell centre off the
+            grid of `resolution` m cells through the first row's centre, a covariance that
+            is not symmetric or has a negative variance, a negative weight, or a cell whose
+            weights sum to 0. Weights that do not sum to 1 in a cell are rescaled.
         """
         p = Path(path)
+        if not (np.isfinite(resolution) and resolution > 0):
+            raise InputError(f"resolution: expected a cell side > 0 m, got {resolution!r}")
         values, lines = read_table(p, 10, COLUMNS, delimiter=",")
+        # every centre on the grid of the first one: a wrong resolution would otherwise
+        # merge or split cells without a word
+        steps = (values[:, :2] - values[0, :2]) / resolution
+        off = np.any(np.abs(steps - np.round(steps)) > 1e-6, axis=1)
+        if np.any(off):
+            i = int(np.flatnonzero(off)[0])
+            raise file_error(
+                p,
+                int(lines[i]),
+                f"cell centre ({values[i, 0]:g}, {values[i, 1]:g}) is not on the grid of "
+                f"{resolution:g} m cells through the first row's ({values[0, 0]:g}, "
+                f"{values[0, 1]:g}); expected the map's cell side as the resolution",
+            )
         cov = values[:, 4:8].reshape(-1, 2, 2)
         asym = np.abs(cov[:, 0, 1] - cov[:, 1, 0]) > 1e-9 * (1 + np.abs(cov[:, 0, 1]))
         bad = asym | (cov[:, 0, 0] < 0) | (cov[:, 1, 1] < 0)
@@ -286,7 +304,6 @@ def write_cliff(flow_map: FlowMap, path: str | PathLike[str]) -> Path:
             flow_map.cell_count[r, c].astype(np.float64),
         )
     )
-    tmp = out.with_name(out.name + ".part")
-    np.savetxt(tmp, rows, delimiter=",", fmt="%.6g")
-    tmp.replace(out)
+    # 10 significant digits keep a centre on its grid (checked when read) far from 0
+    atomic_write(out, lambda f: np.savetxt(f, rows, delimiter=",", fmt="%.10g"))
     return out

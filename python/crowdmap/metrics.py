@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -121,12 +122,23 @@ class HeldOutScore:
         return asdict(self)
 
 
+class Density(Protocol):
+    """A map that gives movements a (speed, direction) density: `FlowMap`, or
+    `crowdmap.cliff.CliffMap`."""
+
+    def log_density(self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike) -> NDArray[np.float64]:
+        """Natural-log densities per (m/s rad), shape (N,), of movements starting at `xy`
+        (N, 2) m with `speed` (N,) m/s and direction `angle` (N,) rad."""
+        ...
+
+
 def held_out_score(
     flow_map: FlowMap,
     observations: ArrayLike,
     gamma: float = 0.5,
     min_speed: float = 0.0,
     dt: float = 1.0,
+    density: Density | None = None,
 ) -> HeldOutScore:
     """Mean q_hat, q, coverage and negative log-likelihood of `observations` against
     `flow_map` (see `flow_match` and `HeldOutScore`).
@@ -139,6 +151,10 @@ def held_out_score(
         Leave out (and count) observations slower than `min_speed` m/s, speed = l / dt;
         pass the mapper's own values to score what it maps (standing people have no
         direction).
+    density
+        The density that scores the NLL, if not `flow_map`'s own: a CLiFF-map's exact
+        semi-wrapped normal mixture, whose directions `CliffMap.to_flow_map` gives as
+        `flow_map`.
 
     Raises
     ------
@@ -152,7 +168,9 @@ def held_out_score(
     if q.size == 0:
         raise InputError("observations: nothing to score (no held-out observations)")
     dirs = flow_map.n_modes
-    nll = -flow_map.log_density(obs[:, :2], obs[:, 2] / dt, obs[:, 3])
+    nll = -(flow_map if density is None else density).log_density(
+        obs[:, :2], obs[:, 2] / dt, obs[:, 3]
+    )
     return HeldOutScore(
         q_hat=float(q_hat.mean()),
         q=float(q.mean()),

@@ -20,6 +20,7 @@ from crowdmap.cli._common import (
     parse_pose,
     strict_json,
 )
+from crowdmap.cliff import CliffMap, write_cliff
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -210,6 +211,14 @@ def map_command(
             show_default=False,
         ),
     ] = None,
+    cliff_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--cliff",
+            help="Also write the map as a CLiFF-map CSV (one row per mode) for CLiFF tools.",
+            show_default=False,
+        ),
+    ] = None,
     seed: SeedOpt = 0,
 ) -> None:
     """Build a crowd-flow map from recordings (or, with no DATA, from a synthetic corridor)."""
@@ -220,6 +229,8 @@ def map_command(
     check_writable(out, "--out")
     if ros is not None:
         check_writable(ros, "--ros")
+    if cliff_out is not None:
+        check_writable(cliff_out, "--cliff")
     mapper = CrowdMapper(
         resolution=resolution,
         origin=tuple(parse_point(origin, "--origin")),
@@ -258,6 +269,8 @@ def map_command(
     if ros is not None:
         pgm, yaml = flow_map.to_ros_map(ros)
         typer.echo(f"{pgm}, {yaml}: ROS map_server traversability")
+    if cliff_out is not None:
+        typer.echo(f"{write_cliff(flow_map, cliff_out)}: CLiFF-map CSV")
 
 
 def _plot(flow_map: FlowMap, data: list[Path] | None, path: Path) -> None:
@@ -277,7 +290,14 @@ def _plot(flow_map: FlowMap, data: list[Path] | None, path: Path) -> None:
 
 
 def evaluate_map_command(
-    map_path: Annotated[Path, typer.Argument(metavar="MAP.npz", help="A crowdmap flow map.")],
+    map_path: Annotated[
+        Path,
+        typer.Argument(
+            metavar="MAP",
+            help="A crowdmap flow map (.npz), or a CLiFF-map (.csv, one row per component), "
+            "whose NLL is then its own semi-wrapped normal mixture's.",
+        ),
+    ],
     data: DataArg = None,
     fmt: FormatOpt = Format["obsmat"],
     frame_rate: FrameRateOpt = None,
@@ -299,19 +319,36 @@ def evaluate_map_command(
             "--min-speed",
             min=0.0,
             help="Skip (and count) observations slower than this, m/s. Default: the value the "
-            "map was built with, so standing people are excluded the same way.",
+            "map was built with, so standing people are excluded the same way (0 for a "
+            "CLiFF-map or a map that does not record it).",
             show_default=False,
         ),
     ] = None,
     gamma: Annotated[
         float, typer.Option("--gamma", min=0.0, help="Penalty per extra direction in q.")
     ] = 0.5,
+    cliff_resolution: Annotated[
+        float,
+        typer.Option(
+            "--cliff-resolution",
+            help="Cell side of a CLiFF-map, m (the published ATC maps' is 1).",
+        ),
+    ] = 1.0,
     as_json: JsonOpt = False,
 ) -> None:
     """Score held-out observations against a map: mean q_hat, q, NLL, coverage, directions."""
     if not data:
         raise InputError("evaluate-map: give at least one recording (DATA) to score")
-    flow_map = FlowMap.load(map_path)
+    cliff = None
+    if map_path.suffix.lower() == ".csv":
+        if not (np.isfinite(cliff_resolution) and cliff_resolution > 0):
+            raise InputError(
+                f"--cliff-resolution: expected a cell side > 0 m, got {cliff_resolution:g}"
+            )
+        cliff = CliffMap.read(map_path, cliff_resolution)
+        flow_map = cliff.to_flow_map()
+    else:
+        flow_map = FlowMap.load(map_path)
     params = flow_map.meta.get("crowdmap_mapper", {})
     dt = float(params.get("dt", 1.0))
     speed_floor = float(params.get("min_speed", 0.0)) if min_speed is None else min_speed
@@ -323,8 +360,18 @@ def evaluate_map_command(
             )
         ]
     )
-    score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt)
-    result = {**score.as_dict(), "min_speed": speed_floor}
+    score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt, density=cliff)
+    result: dict[str, object] = {**score.as_dict(), "min_speed": speed_floor}
+    repairs = ""
+    if cliff is not None:
+        result |= {
+            "repaired_covariances": cliff.n_repaired,
+            "renormalised_cells": cliff.n_renormalised,
+        }
+        repairs = (
+            f"\nCLiFF-map: {cliff.n_repaired} covariances raised to positive definite, "
+            f"{cliff.n_renormalised} cells' weights rescaled to sum to 1"
+        )
     if score.coverage == 0:
         typer.echo(
             f"crowdmap: warning: none of the {score.n_observations} movements starts in a "
@@ -339,7 +386,7 @@ def evaluate_map_command(
         f"nll {score.nll:.3f} (mapped cells {score.nll_mapped:.3f})   "
         f"directions/cell {score.mean_directions:.2f}\n"
         f"{score.n_observations} observations scored, {score.n_slow} slower than "
-        f"{speed_floor:g} m/s skipped"
+        f"{speed_floor:g} m/s skipped{repairs}"
     )
 
 

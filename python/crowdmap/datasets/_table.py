@@ -91,12 +91,14 @@ def tracks_from_rows(
     same = pid[order][1:] == pid[order][:-1]
     back = same & (frames[order][1:] <= frames[order][:-1])
     if np.any(back):
-        at = order[1:][np.flatnonzero(back)[0]]
+        first = np.flatnonzero(back)[0]
+        at, before = order[1:][first], order[:-1][first]
         raise file_error(
             path,
             int(lines[at]),
             f"time goes backwards or repeats for pedestrian {pid[at]} "
-            f"(frame {frames[at]:g} after a frame >= it); expected increasing frames per track",
+            f"(frame {float(frames[at])!r} after {float(frames[before])!r} on line "
+            f"{int(lines[before])}); expected increasing frames per track",
         )
     t = (frames - frames.min()) / frame_rate
     tracks = Tracks(pid[order], t[order], xy[order], source=str(path))
