@@ -16,9 +16,11 @@ than 0.2 m/s are left out as crowdmap's mapper leaves them out (its density is t
 moving people); the NLL of every movement, slow ones included, is printed too. Printed
 per map: mean NLL of the moving movements (nats per (m/s rad); outside a map's cells its
 fallback density), the same over the movements in cells that both the hour's crowdmap
-map and CLiFF's map cover, the median, the mean over all movements, the share of
-movements in the map's cells, and the paper's q̂ and q (CLiFF's components as
-directions). Writes ``result.json``.
+map and CLiFF's map cover, the median, the mean over all movements, the mean under each
+map's Dirichlet-process predictive density (concentration ``DP_ALPHA`` = 1 movement: a
+cell of n movements gives 1 / (n + 1) of its density to the fallback; CLiFF's n is its
+motion_ratio), the share of movements in the map's cells, and the paper's q̂ and q
+(CLiFF's components as directions). Writes ``result.json``.
 """
 
 from __future__ import annotations
@@ -37,11 +39,13 @@ from crowdmap.metrics import held_out_score
 from crowdmap.periodic import PeriodicMapper
 
 MIN_SPEED = 0.2  # m/s, the mapper's default
+DP_ALPHA = 1.0  # movements: the Dirichlet process's concentration, its customary unit value
 
 
 def _scores(
     density: np.ndarray,
     density_all: np.ndarray,
+    density_dp: np.ndarray,
     mapped: np.ndarray,
     both: np.ndarray,
     flow_map: FlowMap,
@@ -54,6 +58,7 @@ def _scores(
         "nll_both": float(nll[both].mean()),
         "nll_median": float(np.median(nll)),
         "nll_all_speeds": float(-density_all.mean()),
+        "nll_dp": float(-density_dp.mean()),
         "in_map": float(mapped.mean()),
         "q_hat": held.q_hat,
         "q": held.q,
@@ -85,7 +90,7 @@ def main() -> None:
     results: dict[str, dict[str, dict[str, float]]] = {}
     print(
         f"{'hour':>4s} {'map':44s} {'NLL':>7s} {'NLL both':>9s} {'median':>7s} "
-        f"{'NLL all':>8s} {'in map':>7s} {'q_hat':>6s} {'q':>6s}"
+        f"{'NLL all':>8s} {'NLL DP':>7s} {'in map':>7s} {'q_hat':>6s} {'q':>6s}"
     )
     for h in hours:
         test = read_tracks(args.root / f"tracks/atc-1024-{h}_test.csv", "atc")
@@ -134,6 +139,7 @@ def main() -> None:
                 _scores(
                     fm.log_density(xy, speed, angle),
                     fm.log_density(*all_args),
+                    fm.log_density(xy, speed, angle, DP_ALPHA),
                     covered[name],
                     both,
                     fm,
@@ -145,7 +151,9 @@ def main() -> None:
         if cliff is not None:
             dens = cliff.log_density(xy, speed, angle)
             dens_all = cliff.log_density(*all_args)
-            score = _scores(dens, dens_all, cliff.mapped(xy), both, cliff.to_flow_map(), obs)
+            dens_dp = cliff.log_density(xy, speed, angle, DP_ALPHA)
+            cliff_fm = cliff.to_flow_map()
+            score = _scores(dens, dens_all, dens_dp, cliff.mapped(xy), both, cliff_fm, obs)
             score["repaired_covariances"] = cliff.n_repaired
             score["renormalised_cells"] = cliff.n_renormalised
             rows.append((f"online CLiFF-map, hours 9-{h}", score))
@@ -153,7 +161,8 @@ def main() -> None:
             results[str(h)][name] = s
             print(
                 f"{h:4d} {name:44s} {s['nll']:7.3f} {s['nll_both']:9.3f} {s['nll_median']:7.3f} "
-                f"{s['nll_all_speeds']:8.3f} {s['in_map']:7.3f} {s['q_hat']:6.3f} {s['q']:6.3f}",
+                f"{s['nll_all_speeds']:8.3f} {s['nll_dp']:7.3f} {s['in_map']:7.3f} "
+                f"{s['q_hat']:6.3f} {s['q']:6.3f}",
                 flush=True,
             )
     args.out.mkdir(parents=True, exist_ok=True)

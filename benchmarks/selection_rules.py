@@ -14,7 +14,9 @@ directions in every mapped cell ("uninformed") and each cell's most frequent of 
 compass directions ("histogram"), also smoothed the same way. Observations slower than
 the mapper's min_speed are excluded from building and scoring alike, for every row.
 Printed per map: q, q̂, coverage (share of the held-out movements in cells with modes),
-mean directions per matched movement and the held-out NLL (nats per (m/s rad)). Then, per
+mean directions per matched movement, the held-out NLL (nats per (m/s rad)) and the NLL
+under the map's Dirichlet-process predictive density (concentration ``DP_ALPHA`` = 1
+movement, `crowdmap.flowmap.FlowMap.log_density`). Then, per
 recording, the q of the ``mean`` and ``"q"`` rules minus the histogram's (plain against
 plain, smoothed against smoothed) with a 95 % interval from a bootstrap that resamples the
 cells the held-out movements fall in (movements in one cell share its map, so they are not
@@ -37,6 +39,7 @@ from crowdmap.metrics import flow_match, held_out_score
 
 ETH_UCY = ("hotel", "zara01", "zara02")
 SPLIT = 0.6
+DP_ALPHA = 1.0  # movements: the Dirichlet process's concentration, its customary unit value
 BOOTSTRAP = 2000  # resamples of the cells
 
 
@@ -111,7 +114,7 @@ def main(root: Path) -> None:
     """Print one table row per map and recording."""
     print(
         f"{'recording':10s} {'map':28s} {'q':>6s} {'q_hat':>6s} {'cover':>6s} "
-        f"{'dirs':>5s} {'NLL':>6s}"
+        f"{'dirs':>5s} {'NLL':>6s} {'NLL DP':>6s}"
     )
     rng = np.random.default_rng(0)
     for name, train, test, origin in recordings(root):
@@ -137,7 +140,10 @@ def main(root: Path) -> None:
         rows.append(("histogram, smoothed", borrow_from_neighbours(histogram)))
         for label, flow_map in rows:
             s = held_out_score(flow_map, test, min_speed=default.min_speed, dt=default.dt)
-            nll = f"{s.nll:6.3f}" if np.isfinite(s.nll) else "     -"
+            dp = held_out_score(
+                flow_map, test, min_speed=default.min_speed, dt=default.dt, concentration=DP_ALPHA
+            )
+            nll = " ".join(f"{v:6.3f}" if np.isfinite(v) else "     -" for v in (s.nll, dp.nll))
             print(
                 f"{name:10s} {label:28s} {s.q:6.3f} {s.q_hat:6.3f} {s.coverage:6.3f} "
                 f"{s.mean_directions:5.2f} {nll}"

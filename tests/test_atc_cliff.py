@@ -85,6 +85,8 @@ def test_cliff_density_integrates_to_one_and_wraps(tmp_path: Path) -> None:
             np.exp(m.log_density(xy, s, a)).sum() * (speed[1] - speed[0]) * (angle[1] - angle[0])
         )
         assert total == pytest.approx(1.0, abs=2e-3)
+        dp = np.exp(m.log_density(xy, s, a, concentration=3.0)).sum()
+        assert dp * (speed[1] - speed[0]) * (angle[1] - angle[0]) == pytest.approx(1.0, abs=2e-3)
     # the same direction in another 2 pi range has the same density
     one = m.log_density([[0.0, 0.0]], [1.0], [3.0])
     assert m.log_density([[0.0, 0.0]], [1.0], [3.0 - 2 * np.pi]) == pytest.approx(one)
@@ -184,6 +186,12 @@ def test_the_cli_writes_a_cliff_map_and_scores_one_with_its_own_density(
     assert both[0]["nll"] == pytest.approx(native.nll, rel=1e-12)
     assert both[1]["nll"] != pytest.approx(both[0]["nll"], rel=1e-6)
     assert both[1]["q"] == pytest.approx(both[0]["q"]) and both[1]["repaired_covariances"] == 0
+    for m, dens in ((npz, None), (csv, cliff)):
+        res = crowdmap("evaluate-map", m, data, "--format", "atc", "--concentration", "2", "--json")
+        fm = FlowMap.load(npz) if dens is None else cliff.to_flow_map()
+        speed_floor = 0.2 if dens is None else 0.0
+        dp = held_out_score(fm, obs, min_speed=speed_floor, density=dens, concentration=2.0)
+        assert json.loads(res.stdout)["nll"] == pytest.approx(dp.nll, rel=1e-12)
     # a CLiFF-map read at the wrong cell size is refused, naming the line
     off = _cliff(tmp_path, ["0,0,1,0,0.1,0,0,0.1,1,5", "1,0.5,1,0,0.1,0,0,0.1,1,5"])
     res = crowdmap("evaluate-map", off, data, "--format", "atc")

@@ -189,13 +189,13 @@ def test_bad_format_2_files_name_file_and_array(tmp_path: Path, name: str, value
 # ---------------------------------------------------------------- density
 
 
-def integral(fm: FlowMap, xy: tuple[float, float]) -> float:
+def integral(fm: FlowMap, xy: tuple[float, float], concentration: float = 0.0) -> float:
     """Midpoint rule over speed in [0, 6] m/s and a full turn of directions."""
     ns, na = 1200, 720
     speed = (np.arange(ns) + 0.5) * (6.0 / ns)
     angle = -np.pi + (np.arange(na) + 0.5) * (2 * np.pi / na)
     s, a = (g.ravel() for g in np.meshgrid(speed, angle))
-    dens = np.exp(fm.log_density(np.tile(xy, (s.size, 1)), s, a))
+    dens = np.exp(fm.log_density(np.tile(xy, (s.size, 1)), s, a, concentration))
     return float(dens.sum() * (6.0 / ns) * (2 * np.pi / na))
 
 
@@ -208,6 +208,31 @@ def test_density_integrates_to_one_in_every_cell_and_off_the_map():
         for c in range(cols):
             assert integral(fm, tuple(centres[r, c])) == pytest.approx(1.0, abs=1e-3)
     assert integral(fm, (-50.0, 7.0)) == pytest.approx(1.0, abs=1e-3)  # the fallback
+    for r in range(rows):  # the Dirichlet-process predictive too
+        assert integral(fm, tuple(centres[r, 0]), 2.0) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_the_dirichlet_process_predictive_bounds_a_movement_against_the_flow():
+    fm = built_map()
+    xy = np.array([[0.5, 0.5], [0.5, 0.5]])  # the eastward cell
+    rows, cols, _ = fm.grid.cell_of(xy[:1])
+    n = int(np.sum(fm.mode_count[rows[0], cols[0]]))
+    speed, angle = np.array([1.2, 1.2]), np.array([0.0, np.pi])  # with and against the flow
+    plain = fm.log_density(xy, speed, angle)
+    assert np.array_equal(plain, fm.log_density(xy, speed, angle, 0.0))
+    alpha = 1.0
+    dp = fm.log_density(xy, speed, angle, alpha)
+    ref = fm.reference_log_density(speed)
+    # (n p_c + alpha p_ref) / (n + alpha), by hand
+    expect = np.log((n * np.exp(plain) + alpha * np.exp(ref)) / (n + alpha))
+    np.testing.assert_allclose(dp, expect, rtol=1e-12)
+    assert plain[1] < np.log(alpha / (n + alpha)) + ref[1] - 3  # the mixture alone: below
+    assert dp[1] >= np.log(alpha / (n + alpha)) + ref[1]  # the predictive: bounded
+    assert dp[0] == pytest.approx(plain[0], abs=0.1)  # with the flow, hardly changed
+    off = fm.log_density([[-50.0, 7.0]], [1.2], [0.0], alpha)  # off the map: the fallback
+    assert off == pytest.approx(fm.reference_log_density([1.2]))
+    with pytest.raises(InputError, match="concentration: expected a number >= 0"):
+        fm.log_density(xy, speed, angle, -1.0)
 
 
 def test_density_of_a_sharp_slow_mode_still_integrates():

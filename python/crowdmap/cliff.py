@@ -186,7 +186,9 @@ class CliffMap:
         known = {tuple(k) for k in self._keys(self.center).tolist()}
         return np.array([tuple(k) in known for k in self._keys(p).tolist()], dtype=bool)
 
-    def log_density(self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike) -> NDArray[np.float64]:
+    def log_density(
+        self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike, concentration: float = 0.0
+    ) -> NDArray[np.float64]:
         """Log density of movements' (speed, direction) under the mixture of the cell each
         starts in (see the module docstring), per (m/s rad).
 
@@ -196,12 +198,21 @@ class CliffMap:
             Start positions, shape (N, 2), m.
         speed, angle
             Shape (N,): m/s and rad (any 2 pi range).
+        concentration
+            alpha >= 0: with alpha > 0, a cell's density is (n p_c + alpha p_ref) /
+            (n + alpha), the Dirichlet-process predictive of
+            `crowdmap.flowmap.FlowMap.log_density`, with n the mean motion_ratio of the
+            cell's rows (a count-like value in the published maps) and p_ref the
+            fallback. 0: the mixture alone.
 
         Returns
         -------
         ndarray, shape (N,)
             Natural log; the fallback density outside the mapped cells.
         """
+        alpha = float(concentration)
+        if not (np.isfinite(alpha) and alpha >= 0):
+            raise InputError(f"concentration: expected a number >= 0, got {concentration!r}")
         p, v, a = movement_arrays(xy, speed, angle)
         mean, std = self.reference_speed()
         out = truncated_normal_logpdf(v, mean, std) - np.log(2 * np.pi)  # FlowMap's fallback
@@ -229,7 +240,13 @@ class CliffMap:
                 terms.append(log_norm[comps] - 0.5 * q)
             with np.errstate(divide="ignore"):
                 per_comp = logsumexp(np.stack(terms), axis=0) + np.log(self.weight[comps])
-            out[pts] = logsumexp(per_comp, axis=1)
+                mixture = logsumexp(per_comp, axis=1)
+                if alpha > 0:
+                    n = max(float(np.mean(self.motion_ratio[comps])), 0.0)
+                    mixture = np.logaddexp(np.log(n) + mixture, np.log(alpha) + out[pts]) - np.log(
+                        n + alpha
+                    )
+            out[pts] = mixture
         return out
 
     def to_flow_map(self) -> FlowMap:

@@ -384,7 +384,9 @@ class FlowMap:
         out: NDArray[np.float64] = truncated_normal_logpdf(speed, mean, std) - np.log(2 * np.pi)
         return out
 
-    def log_density(self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike) -> NDArray[np.float64]:
+    def log_density(
+        self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike, concentration: float = 0.0
+    ) -> NDArray[np.float64]:
         """Log density of movements' (speed, direction) given the cell they start in.
 
         In a cell with modes: log sum_k w_k VonMises(angle; mode_angle_k, mode_kappa_k)
@@ -392,6 +394,16 @@ class FlowMap:
         >= 0 (so it integrates to 1 over speed in [0, inf) and angle over a turn). Cells
         without modes (or whose modes have no speed, as baseline maps) and points off the
         grid get `reference_log_density`.
+
+        With ``concentration`` alpha > 0, a cell's density is the predictive density of a
+        Dirichlet-process mixture given its clustered movements (Blackwell and MacQueen
+        1973; Neal 2000, eq. 3.7): (n p_c + alpha p_ref) / (n + alpha), n the movements
+        behind the cell's modes (their `mode_count`; a smoothed cell's are its
+        neighbour's), p_c the mixture above and p_ref the fallback. The next movement
+        then belongs to a flow the cell has not shown with probability alpha / (n + alpha),
+        so one walking against a tight flow costs at most -log(alpha p_ref / (n + alpha))
+        instead of hundreds of nats. 0 (the default) is the mixture alone, as the
+        maps-of-dynamics literature scores it.
 
         Parameters
         ----------
@@ -401,12 +413,17 @@ class FlowMap:
             Shape (N,), m/s (distance walked in 1 s).
         angle
             Directions, shape (N,), rad, world frame.
+        concentration
+            alpha >= 0, in movements.
 
         Returns
         -------
         ndarray, shape (N,)
             Natural log of a density per (m/s rad); -inf only for negative speeds.
         """
+        alpha = float(concentration)
+        if not (np.isfinite(alpha) and alpha >= 0):
+            raise InputError(f"concentration: expected a number >= 0, got {concentration!r}")
         p, v, a = movement_arrays(xy, speed, angle)
         out = self.reference_log_density(v)
         rows, cols, inside = self.grid.cell_of(p)
@@ -430,7 +447,13 @@ class FlowMap:
         top = np.max(terms, axis=1, keepdims=True)
         safe = np.where(np.isfinite(top), top, 0.0)
         with np.errstate(divide="ignore"):
-            out[has] = (safe + np.log(np.sum(np.exp(terms - safe), axis=1, keepdims=True)))[:, 0]
+            mixture = (safe + np.log(np.sum(np.exp(terms - safe), axis=1, keepdims=True)))[:, 0]
+            if alpha > 0:
+                n = np.sum(np.where(usable[has], self.mode_count[r, c], 0), axis=1)
+                mixture = np.logaddexp(np.log(n) + mixture, np.log(alpha) + out[has]) - np.log(
+                    n + alpha
+                )
+        out[has] = mixture
         return out
 
     # ------------------------------------------------------------------ files

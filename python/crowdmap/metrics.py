@@ -126,9 +126,12 @@ class Density(Protocol):
     """A map that gives movements a (speed, direction) density: `FlowMap`, or
     `crowdmap.cliff.CliffMap`."""
 
-    def log_density(self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike) -> NDArray[np.float64]:
+    def log_density(
+        self, xy: ArrayLike, speed: ArrayLike, angle: ArrayLike, concentration: float = 0.0
+    ) -> NDArray[np.float64]:
         """Natural-log densities per (m/s rad), shape (N,), of movements starting at `xy`
-        (N, 2) m with `speed` (N,) m/s and direction `angle` (N,) rad."""
+        (N, 2) m with `speed` (N,) m/s and direction `angle` (N,) rad; `concentration`
+        as in `FlowMap.log_density`."""
         ...
 
 
@@ -139,6 +142,7 @@ def held_out_score(
     min_speed: float = 0.0,
     dt: float = 1.0,
     density: Density | None = None,
+    concentration: float = 0.0,
 ) -> HeldOutScore:
     """Mean q_hat, q, coverage and negative log-likelihood of `observations` against
     `flow_map` (see `flow_match` and `HeldOutScore`).
@@ -155,6 +159,9 @@ def held_out_score(
         The density that scores the NLL, if not `flow_map`'s own: a CLiFF-map's exact
         semi-wrapped normal mixture, whose directions `CliffMap.to_flow_map` gives as
         `flow_map`.
+    concentration
+        alpha >= 0 of the Dirichlet-process predictive density (`FlowMap.log_density`);
+        0, the default, scores the mixture alone, as the maps-of-dynamics literature does.
 
     Raises
     ------
@@ -169,7 +176,7 @@ def held_out_score(
         raise InputError("observations: nothing to score (no held-out observations)")
     dirs = flow_map.n_modes
     nll = -(flow_map if density is None else density).log_density(
-        obs[:, :2], obs[:, 2] / dt, obs[:, 3]
+        obs[:, :2], obs[:, 2] / dt, obs[:, 3], concentration
     )
     return HeldOutScore(
         q_hat=float(q_hat.mean()),

@@ -327,6 +327,17 @@ def evaluate_map_command(
     gamma: Annotated[
         float, typer.Option("--gamma", min=0.0, help="Penalty per extra direction in q.")
     ] = 0.5,
+    concentration: Annotated[
+        float,
+        typer.Option(
+            "--concentration",
+            min=0.0,
+            help="Score the NLL with the Dirichlet-process predictive density of this "
+            "concentration alpha, in movements: a cell of n movements gives alpha / (n + "
+            "alpha) of its density to the fallback (FlowMap.log_density). 0: the mixture "
+            "alone, as the maps-of-dynamics literature scores it.",
+        ),
+    ] = 0.0,
     cliff_resolution: Annotated[
         float,
         typer.Option(
@@ -360,8 +371,14 @@ def evaluate_map_command(
             )
         ]
     )
-    score = held_out_score(flow_map, obs, gamma, min_speed=speed_floor, dt=dt, density=cliff)
-    result: dict[str, object] = {**score.as_dict(), "min_speed": speed_floor}
+    score = held_out_score(
+        flow_map, obs, gamma, speed_floor, dt, density=cliff, concentration=concentration
+    )
+    result: dict[str, object] = {
+        **score.as_dict(),
+        "min_speed": speed_floor,
+        "concentration": concentration,
+    }
     repairs = ""
     if cliff is not None:
         result |= {
@@ -383,7 +400,8 @@ def evaluate_map_command(
         return
     typer.echo(
         f"q_hat {score.q_hat:.3f}   q {score.q:.3f}   coverage {score.coverage:.3f}   "
-        f"nll {score.nll:.3f} (mapped cells {score.nll_mapped:.3f})   "
+        f"nll{f' (alpha {concentration:g})' if concentration else ''} {score.nll:.3f} "
+        f"(mapped cells {score.nll_mapped:.3f})   "
         f"directions/cell {score.mean_directions:.2f}\n"
         f"{score.n_observations} observations scored, {score.n_slow} slower than "
         f"{speed_floor:g} m/s skipped{repairs}"
