@@ -34,7 +34,8 @@ mapping run of ``--mapping-seed`` with the navigation experiment's settings (bot
   smoothed``: the same over the 4,800 s mapping run); ``beyond range on robot's cells, smoothed``:
   the movements that start farther than that from the robot, kept in the cells the
   robot's map watched, smoothed (what happened where the robot looked while it was
-  elsewhere);
+  elsewhere); ``within range, beyond 2 m, smoothed``: the ideal tracker's movements that
+  start 2 to 5 m from the robot (without the people nearest it, who react to it most);
 - ``tracker without noise, smoothed``, ``tracker without occlusion by people, smoothed``,
   ``tracker without occlusion by walls, smoothed``, ``tracker without misses, smoothed``:
   the robot's map of the same route and crowd (the route the default tracker's first
@@ -84,6 +85,7 @@ from scipy.stats import binomtest
 PLANNERS = ("astar-shortest", "astar-social", "crowdplanner")
 CENTRE = np.array([25.0, 25.0])  # the fountain's centre in the built-in scene, m
 RING = (6.5, 14.5)  # the ring and its outer edge, m from the centre
+NEAR = 2.0  # m: the people this close to the robot react to it most (README, "What still limits")
 
 
 @dataclass(frozen=True)
@@ -111,6 +113,7 @@ VARIANTS = {
     "within range, four times as long, smoothed": Variant(
         "within range, four times as long", smoothed=True
     ),
+    "within range, beyond 2 m, smoothed": Variant("within range, beyond 2 m", smoothed=True),
     "beyond range on robot's cells, smoothed": Variant(
         "beyond range on robot's cells", smoothed=True
     ),
@@ -226,6 +229,11 @@ def build_maps(seed: int, cfg: NavigationConfig, names: set[str]) -> dict[str, F
         if name in names:  # the same episode again, recorded by an ideal tracker
             camera = BirdsEyeCamera(dt=1.0, around_robot=(0.0, reach))
             maps[name] = run_mapping(scene, seed, mapping_for(factor), camera=camera).truth_map
+    if "within range, beyond 2 m" in names:  # the ideal tracker without the people nearest
+        camera = BirdsEyeCamera(dt=1.0, around_robot=(NEAR, reach))
+        maps["within range, beyond 2 m"] = run_mapping(
+            scene, seed, mapping, camera=camera
+        ).truth_map
     for name, change in TRACKER_CHANGES.items():
         for factor, suffix in ((1, ""), (4, ", four times as long")):
             if name + suffix in names:  # the same route and crowd, one tracker effect off
