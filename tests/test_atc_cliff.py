@@ -203,6 +203,8 @@ def test_the_cli_writes_a_cliff_map_and_scores_one_with_its_own_density(
     assert res.returncode == 0, res.stderr
     res = crowdmap("evaluate-map", off, data, "--format", "atc", "--cliff-resolution", "0")
     assert res.returncode == 2 and "--cliff-resolution: expected a cell side > 0 m" in res.stderr
+    res = crowdmap("evaluate-map", npz, data, "--format", "atc", "--cliff-resolution", "1")
+    assert res.returncode == 2 and "--cliff-resolution: applies to a CLiFF-map" in res.stderr
 
 
 @pytest.mark.slow

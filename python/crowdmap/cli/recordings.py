@@ -339,12 +339,13 @@ def evaluate_map_command(
         ),
     ] = 0.0,
     cliff_resolution: Annotated[
-        float,
+        float | None,
         typer.Option(
             "--cliff-resolution",
-            help="Cell side of a CLiFF-map, m (the published ATC maps' is 1).",
+            help="Cell side of a CLiFF-map (.csv), m. Default 1, the published ATC maps'.",
+            show_default=False,
         ),
-    ] = 1.0,
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Score held-out observations against a map: mean q_hat, q, NLL, coverage, directions."""
@@ -352,12 +353,16 @@ def evaluate_map_command(
         raise InputError("evaluate-map: give at least one recording (DATA) to score")
     cliff = None
     if map_path.suffix.lower() == ".csv":
-        if not (np.isfinite(cliff_resolution) and cliff_resolution > 0):
-            raise InputError(
-                f"--cliff-resolution: expected a cell side > 0 m, got {cliff_resolution:g}"
-            )
-        cliff = CliffMap.read(map_path, cliff_resolution)
+        res = 1.0 if cliff_resolution is None else cliff_resolution
+        if not (np.isfinite(res) and res > 0):
+            raise InputError(f"--cliff-resolution: expected a cell side > 0 m, got {res:g}")
+        cliff = CliffMap.read(map_path, res)
         flow_map = cliff.to_flow_map()
+    elif cliff_resolution is not None:
+        raise InputError(
+            f"--cliff-resolution: applies to a CLiFF-map (.csv), not to {map_path.name} "
+            "(a crowdmap map records its own resolution)"
+        )
     else:
         flow_map = FlowMap.load(map_path)
     params = flow_map.meta.get("crowdmap_mapper", {})
