@@ -40,6 +40,8 @@ from crowdmap.flowmap import (
     SPEED_STD_MIN,
     FlowMap,
     _filled,
+    check_concentration,
+    dirichlet_predictive,
     movement_arrays,
     truncated_normal_logpdf,
 )
@@ -210,9 +212,7 @@ class CliffMap:
         ndarray, shape (N,)
             Natural log; the fallback density outside the mapped cells.
         """
-        alpha = float(concentration)
-        if not (np.isfinite(alpha) and alpha >= 0):
-            raise InputError(f"concentration: expected a number >= 0, got {concentration!r}")
+        alpha = check_concentration(concentration)
         p, v, a = movement_arrays(xy, speed, angle)
         mean, std = self.reference_speed()
         out = truncated_normal_logpdf(v, mean, std) - np.log(2 * np.pi)  # FlowMap's fallback
@@ -241,12 +241,8 @@ class CliffMap:
             with np.errstate(divide="ignore"):
                 per_comp = logsumexp(np.stack(terms), axis=0) + np.log(self.weight[comps])
                 mixture = logsumexp(per_comp, axis=1)
-                if alpha > 0:
-                    n = max(float(np.mean(self.motion_ratio[comps])), 0.0)
-                    mixture = np.logaddexp(np.log(n) + mixture, np.log(alpha) + out[pts]) - np.log(
-                        n + alpha
-                    )
-            out[pts] = mixture
+            n = max(float(np.mean(self.motion_ratio[comps])), 0.0)
+            out[pts] = dirichlet_predictive(mixture, out[pts], n, alpha)
         return out
 
     def to_flow_map(self) -> FlowMap:

@@ -178,6 +178,51 @@ def von_mises_logpdf(angle: ArrayLike, mu: ArrayLike, kappa: ArrayLike) -> NDArr
     return out
 
 
+def check_concentration(value: float) -> float:
+    """`value` as a Dirichlet-process concentration alpha (a finite number >= 0).
+
+    Raises
+    ------
+    InputError
+        Naming ``concentration``, otherwise.
+    """
+    alpha = float(value)
+    if not (np.isfinite(alpha) and alpha >= 0):
+        raise InputError(f"concentration: expected a number >= 0, got {value!r}")
+    return alpha
+
+
+def dirichlet_predictive(
+    log_mixture: NDArray[np.float64],
+    log_reference: NDArray[np.float64],
+    n: ArrayLike,
+    concentration: float,
+) -> NDArray[np.float64]:
+    """log((n p_c + alpha p_ref) / (n + alpha)): a Dirichlet-process mixture's predictive
+    density given n movements (Blackwell and MacQueen 1973; Neal 2000, eq. 3.7).
+
+    Parameters
+    ----------
+    log_mixture, log_reference
+        Shape (N,): log p_c (the cell's fitted mixture) and log p_ref (the fallback), per
+        (m/s rad).
+    n
+        Shape (N,) or a scalar: the movements behind the mixture, >= 0.
+    concentration
+        alpha >= 0, in movements (as `check_concentration` returns it); 0 returns
+        `log_mixture` unchanged.
+    """
+    alpha = concentration
+    if alpha == 0:
+        return log_mixture
+    m = np.asarray(n, dtype=np.float64)
+    with np.errstate(divide="ignore"):  # n = 0: the fallback alone
+        out: NDArray[np.float64] = np.logaddexp(
+            np.log(m) + log_mixture, np.log(alpha) + log_reference
+        ) - np.log(m + alpha)
+    return out
+
+
 def _filled(values: NDArray[np.float64] | None) -> NDArray[np.float64]:
     """`FlowMap.mode_kappa`, `mode_speed_std` or `coverage` of a constructed map, which
     ``__post_init__`` has filled in where the caller gave None."""
@@ -421,9 +466,7 @@ class FlowMap:
         ndarray, shape (N,)
             Natural log of a density per (m/s rad); -inf only for negative speeds.
         """
-        alpha = float(concentration)
-        if not (np.isfinite(alpha) and alpha >= 0):
-            raise InputError(f"concentration: expected a number >= 0, got {concentration!r}")
+        alpha = check_concentration(concentration)
         p, v, a = movement_arrays(xy, speed, angle)
         out = self.reference_log_density(v)
         rows, cols, inside = self.grid.cell_of(p)
@@ -448,11 +491,9 @@ class FlowMap:
         safe = np.where(np.isfinite(top), top, 0.0)
         with np.errstate(divide="ignore"):
             mixture = (safe + np.log(np.sum(np.exp(terms - safe), axis=1, keepdims=True)))[:, 0]
-            if alpha > 0:
-                n = np.sum(np.where(usable[has], self.mode_count[r, c], 0), axis=1)
-                mixture = np.logaddexp(np.log(n) + mixture, np.log(alpha) + out[has]) - np.log(
-                    n + alpha
-                )
+        if alpha > 0:
+            n = np.sum(np.where(usable[has], self.mode_count[r, c], 0), axis=1)
+            mixture = dirichlet_predictive(mixture, out[has], n, alpha)
         out[has] = mixture
         return out
 
