@@ -25,9 +25,11 @@ from crowdmap.experiments.navigation import (
 )
 from crowdmap.flowmap import FlowMap
 from crowdmap.grid import Grid
-from crowdmap.localization.localizer import FilterConfig
+from crowdmap.localization.localizer import DeadReckoning, FilterConfig
+from crowdmap.localization.particle_filter import Estimate
 from crowdmap.observations import robot_to_world_observations
 from crowdmap.sim.scene import parse_scene
+from crowdmap.sim.sensors import OdometryNoise
 
 EMPTY = """
 name: empty-test
@@ -145,6 +147,64 @@ def test_a_localizer_reporting_nan_ends_the_run(monkeypatch: pytest.MonkeyPatch)
     run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, FAST)
     assert run.reason == "localizer failed" and not run.success and run.time == 0.0
     assert summarize([run.record()])["crowd/astar-shortest"]["localizer_failed"] == 1
+
+
+class _ShortLocalizer:
+    """Dead reckoning that believes the robot 0.8 m further along x than it is, until it is
+    asked for an update (standing at what it takes for the goal, it then sees where it is:
+    with exact odometry, dead reckoning is the truth)."""
+
+    def __init__(self, start: np.ndarray) -> None:
+        self.inner = DeadReckoning(start)
+        self.offset = np.array([0.8, 0.0, 0.0])
+        self.requests = 0
+
+    def step(self, odometry: object, *rest: object) -> Estimate:
+        self.inner.step(odometry)
+        return self.estimate
+
+    @property
+    def estimate(self) -> Estimate:
+        return Estimate(self.inner.estimate.pose + self.offset, np.diag([0.01, 0.01, 0.001]))
+
+    def request_update(self) -> None:
+        self.requests += 1
+        self.offset = np.zeros(3)
+
+
+@pytest.mark.parametrize("confirm", [True, False])
+def test_a_robot_confirms_its_arrival_before_it_stops(
+    monkeypatch: pytest.MonkeyPatch, confirm: bool
+) -> None:
+    import crowdmap.experiments.navigation as nav
+
+    made: list[_ShortLocalizer] = []
+
+    def short(name: str, start: np.ndarray, *args: object, **kwargs: object) -> _ShortLocalizer:
+        made.append(_ShortLocalizer(start))
+        return made[-1]
+
+    monkeypatch.setattr(nav, "make_localizer", short)
+    scene = parse_scene(EMPTY, "empty.yaml")
+    # exact odometry: dead reckoning is the truth but for the offset
+    sensors = replace(FAST.episode.sensors, odometry=OdometryNoise.none())
+    cfg = replace(
+        FAST,
+        stuck_time=5.0,
+        lost=LostRobot(max_wait=1.0, confirm_arrival=confirm),
+        episode=replace(FAST.episode, sensors=sensors),
+    )
+    run = run_navigation(scene, _blank_map(scene.bounds), "crowd", "astar-shortest", 0, 1, cfg)
+    if confirm:
+        # it asked while it believed itself within 0.5 m of the goal, learnt that it was
+        # short and drove on
+        assert run.success and made[0].requests >= 1
+        assert run.metrics["arrival_updates"] == made[0].requests
+        assert summarize([run.record()])["crowd/astar-shortest"]["runs_confirming"] == 1
+    else:
+        assert run.reason == "stopped off goal" and made[0].requests == 0
+        assert run.metrics["arrival_updates"] == 0.0
+        assert 0.5 < run.metrics["goal_distance"] < 1.0
 
 
 def test_each_step_shows_the_movements_the_localizer_was_given() -> None:

@@ -117,6 +117,14 @@ class LostRobot:
     uncertainty is back below `slow_std`, or for at most `max_wait` seconds, after which
     it drives on (slowly) for as long before it may stop again.
 
+    With `confirm_arrival`, a robot whose estimate puts it within the goal tolerance also
+    asks for a measurement update every `update_period` seconds, however sure its
+    localizer is: it creeps to the goal and stands there below the filter's motion
+    thresholds (`FilterConfig.update_min_d`), which would otherwise leave the last update
+    made before it arrived in charge (nav2 asks AMCL for such no-motion updates through
+    its ``request_nomotion_update`` service). If they move the estimate, the robot drives
+    on to where the goal now is.
+
     Attributes
     ----------
     slow_std, stop_std
@@ -127,6 +135,8 @@ class LostRobot:
         Seconds between forced measurement updates while stopped.
     max_wait
         Longest stop, s.
+    confirm_arrival
+        Ask for updates while the estimate is within the goal tolerance (see above).
     """
 
     slow_std: PositiveOrInf = 0.5
@@ -134,6 +144,7 @@ class LostRobot:
     slow_speed: PositiveShare = 0.5
     update_period: Positive = 0.5
     max_wait: Positive = 10.0
+    confirm_arrival: Flag = True
 
     def __post_init__(self) -> None:
         if not self.stop_std >= self.slow_std:
@@ -251,7 +262,9 @@ class NavigationRun:
         goal at the end) and ``final_error`` (m from the estimate to the true position
         at the end), ``replans`` (paths replaced by the planner),
         ``slowed_time`` and ``stopped_time`` (s driven slowly or stopped because the
-        localizer was unsure) and ``stops`` (how often it stopped for that).
+        localizer was unsure), ``stops`` (how often it stopped for that) and
+        ``arrival_updates`` (updates it asked for while its estimate was within the goal
+        tolerance, `LostRobot.confirm_arrival`).
     truth, estimate : (T, 3)
         True and estimated poses at each step.
     plan : (N, 2)
@@ -554,7 +567,7 @@ def run_navigation(
     relocalize_every = max(1, round(cfg.lost.update_period / dt))
     stuck_steps = None if math.isinf(cfg.stuck_time) else max(1, round(cfg.stuck_time / dt))
     lost = _LostState(cfg.lost)
-    replans, k = 0, 0
+    replans, k, arrival_updates = 0, 0, 0
     while follower is not None and k * dt < timeout:
         uncertainty = 0.0 if loc is None else position_std(loc.estimate.covariance)
         if not (np.all(np.isfinite(estimate)) and math.isfinite(uncertainty)):
@@ -568,8 +581,11 @@ def run_navigation(
         except SimulationError:
             reason = "controller failed"
             break
-        if speed == 0.0 and loc is not None and k % relocalize_every == 0:
+        at_goal = np.linalg.norm(estimate[:2] - goal) <= cfg.goal_tolerance
+        confirming = cfg.lost.confirm_arrival and bool(at_goal)
+        if (speed == 0.0 or confirming) and loc is not None and k % relocalize_every == 0:
             loc.request_update()  # standing still: let the filter use what it sees
+            arrival_updates += int(confirming)
         cycle = drive.step(obs, true_pose=truth.robot_pose)
         crowd, estimate = cycle.movements, cycle.estimates[localizer]
         truths.append(truth.robot_pose)
@@ -628,6 +644,7 @@ def run_navigation(
         "slowed_time": lost.slowed_steps * dt,
         "stopped_time": lost.stopped_steps * dt,
         "stops": float(lost.stops),
+        "arrival_updates": float(arrival_updates),
     }
     return NavigationRun(
         localizer,
@@ -734,6 +751,7 @@ def run_policy(
         "slowed_time": 0.0,
         "stopped_time": 0.0,
         "stops": 0.0,
+        "arrival_updates": 0.0,
     }
     return NavigationRun(
         localizer,
@@ -882,7 +900,9 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
     ``stuck``, ``stopped_off_goal`` with ``off_goal_distance_median`` (the median true
     distance to the goal at the end of those runs, m; NaN without them or for records
     without ``goal_distance``), ``localizer_failed``, ``controller_failed``, ``no_path``,
-    ``runs_with_stops`` (runs in which the robot stopped to relocalize), ``stops_mean``,
+    ``runs_with_stops`` (runs in which the robot stopped to relocalize),
+    ``runs_confirming`` (runs in which it asked for updates at where it believed the goal
+    was; 0 for records without ``arrival_updates``), ``stops_mean``,
     ``stopped_time_mean``, ``slowed_time_mean``, ``time_to_goal_mean`` (successful runs),
     ``path_length_mean``, ``min_distance_mean``, ``time_intimate_mean``, ``time_personal_mean``,
     ``localization_rmse_mean``.
@@ -941,6 +961,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, dict[str, object]]:
             "controller_failed": reasons.count("controller failed"),
             "no_path": reasons.count("no path"),
             "runs_with_stops": sum(float(r.get("stops", 0.0)) > 0 for r in rows),
+            "runs_confirming": sum(float(r.get("arrival_updates", 0.0)) > 0 for r in rows),
             "stops_mean": mean("stops") if all("stops" in r for r in rows) else math.nan,
             "stopped_time_mean": (
                 mean("stopped_time") if all("stopped_time" in r for r in rows) else math.nan
