@@ -165,7 +165,7 @@ def test_report_has_every_table_and_figure(reference: Path, tmp_path: Path) -> N
     assert "[3.470]" in report  # the paper's Table 1 value beside ours
     rows = [r.split(" | ") for r in report.splitlines() if r.startswith("| fountain | ")]
     table2 = [r for r in rows if "/" in r[1] and len(r) > 5]  # localizer/planner rows
-    assert table2 and "| by estimate |" in report
+    assert table2 and "| by estimate |" in report and "| stopped | confirmed |" in report
     # #CA per 100 m driven, then by the second detector: one row per scene and
     # localizer each, a column per planner
     _per_100m, sustained = [r for r in rows if r[1] == "ground-truth" and len(r) == 3]

@@ -272,14 +272,16 @@ def _navigation(
         "tolerance away from it, with the median true distance to the goal of those runs "
         "in parentheses); 'stopped' "
         "counts the runs in which the robot stopped to relocalize because its localizer was "
-        "unsure. 'By estimate' is the share of runs that ended at the goal as the robot saw "
+        "unsure, 'confirmed' those in which it asked its localizer for updates while its "
+        "estimate put it within the goal tolerance (`LostRobot.confirm_arrival`). "
+        "'By estimate' is the share of runs that ended at the goal as the robot saw "
         "it (success or off goal), without a collision: not the headline, but the robot's "
         "own view of its arrival.",
         "",
         "| scene | localizer/planner | runs | success | 95 % CI | paper | by estimate "
         "| #CA mean (std) | 95 % CI | paper #CA | collisions (people/geometry) | timeouts "
-        "| stuck | off goal | stopped | time to goal (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| stuck | off goal | stopped | confirmed | time to goal (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scene in scenes:
         records = [e.record for e in eps if e.scene == scene]
@@ -302,6 +304,7 @@ def _navigation(
                 f" | {_interval(clo, chi)} | {paper_ca} | {s['collisions']} "
                 f"({s['collisions_people']}/{s['collisions_geometry']}) | {s['timeouts']} | "
                 f"{s['stuck']} | {_off_goal(s)} | {s['runs_with_stops']} | "
+                f"{s['runs_confirming']} | "
                 f"{_fmt(cast(float, s['time_to_goal_mean']), 1)} |"
             )
         fig = plot_trajectories(load_scene(scene), records)
