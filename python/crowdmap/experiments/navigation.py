@@ -14,7 +14,8 @@ given the estimated pose and a live layer of the pedestrian movements the robot 
 during the last ``live_window`` seconds, placed in the world with the estimated pose
 (`GridPlanner.update`: the A* planners keep their path, ``crowdplanner`` repairs its D*
 Lite plan and may hand over a new one). The localizer's uncertainty slows or stops the
-robot (`LostRobot`).
+robot, and a robot whose estimate puts it at the goal asks its localizer for updates
+before it stops for good (`LostRobot`).
 
 A run succeeds when the true position is within ``goal_tolerance`` of the goal before the
 timeout without a collision; it ends at the first collision (failure), at the timeout,
@@ -584,7 +585,8 @@ def run_navigation(
         at_goal = np.linalg.norm(estimate[:2] - goal) <= cfg.goal_tolerance
         confirming = cfg.lost.confirm_arrival and bool(at_goal)
         if (speed == 0.0 or confirming) and loc is not None and k % relocalize_every == 0:
-            loc.request_update()  # standing still: let the filter use what it sees
+            # standing still or creeping to the goal: let the filter use what it sees
+            loc.request_update()
             arrival_updates += int(confirming)
         cycle = drive.step(obs, true_pose=truth.robot_pose)
         crowd, estimate = cycle.movements, cycle.estimates[localizer]
