@@ -212,14 +212,13 @@ def dirichlet_predictive(
         alpha >= 0, in movements (as `check_concentration` returns it); 0 returns
         `log_mixture` unchanged.
     """
-    alpha = concentration
-    if alpha == 0:
+    if concentration == 0:
         return log_mixture
     m = np.asarray(n, dtype=np.float64)
     with np.errstate(divide="ignore"):  # n = 0: the fallback alone
         out: NDArray[np.float64] = np.logaddexp(
-            np.log(m) + log_mixture, np.log(alpha) + log_reference
-        ) - np.log(m + alpha)
+            np.log(m) + log_mixture, np.log(concentration) + log_reference
+        ) - np.log(m + concentration)
     return out
 
 

@@ -582,8 +582,9 @@ def run_navigation(
         except SimulationError:
             reason = "controller failed"
             break
-        at_goal = np.linalg.norm(estimate[:2] - goal) <= cfg.goal_tolerance
-        confirming = cfg.lost.confirm_arrival and bool(at_goal)
+        confirming = cfg.lost.confirm_arrival and bool(
+            np.linalg.norm(estimate[:2] - goal) <= cfg.goal_tolerance
+        )
         if (speed == 0.0 or confirming) and loc is not None and k % relocalize_every == 0:
             # standing still or creeping to the goal: let the filter use what it sees
             loc.request_update()
