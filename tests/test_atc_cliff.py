@@ -38,6 +38,56 @@ def test_atc_reader_reads_both_layouts_in_metres(tmp_path: Path) -> None:
     assert np.allclose(b.xy, [[1.0, 2.0], [2.0, 2.0]])  # millimetres -> metres
     assert np.allclose(a.xy[a.id == 7], b.xy) and np.allclose(a.t[a.id == 7], [0.0, 1.0])
     assert a.t[a.id == 8][0] == pytest.approx(0.5)  # seconds since the first row
+    assert a.clock == 100.0 and b.clock == 100.0  # the first row's Unix time
+
+
+def _walkers(path: Path, start: float, vx: float) -> Path:
+    """An ATC file of 20 walkers crossing x = 0..10 m at `vx` m/s, one every 5 s from the
+    Unix time `start`, each sampled every second."""
+    x0 = 0.0 if vx > 0 else 10.0
+    rows = [
+        f"{start + 5 * i + k:.3f},{i},{x0 + vx * k:.3f},{0.2 * i:.3f},{abs(vx)},0"
+        for i in range(20)
+        for k in range(12)
+    ]
+    return _atc_rows(path, rows)
+
+
+def test_the_cli_forgets_along_the_recordings_clocks(tmp_path: Path) -> None:
+    # the same corridor walked east, then an hour later west: both flows without
+    # forgetting, the later one alone with a half-life far shorter than the hour
+    east = _walkers(tmp_path / "east.csv", 1351040400.0, 0.9)
+    west = _walkers(tmp_path / "west.csv", 1351044000.0, -0.9)
+    for half_life, flows in ((None, {1, -1}), ("60", {-1})):
+        out = tmp_path / f"m{half_life}.npz"
+        extra = [] if half_life is None else ["--half-life", half_life]
+        res = crowdmap("map", east, west, "--format", "atc", *extra, "--out", out)
+        assert res.returncode == 0, res.stderr
+        m = FlowMap.load(out)
+        angles = m.mode_angle[~np.isnan(m.mode_angle)]
+        assert set(np.sign(np.round(np.cos(angles)))) == flows
+        assert m.meta["crowdmap_mapper"]["half_life"] == (None if half_life is None else 60.0)
+    # given in the other order, the clocks still say which flow is the newer
+    res = crowdmap("map", west, east, "--format", "atc", "--half-life", "60", "--out", out)
+    angles = FlowMap.load(out).mode_angle
+    assert res.returncode == 0 and np.all(np.cos(angles[~np.isnan(angles)]) < 0)
+
+
+def test_the_cli_refuses_to_forget_across_recordings_without_clocks(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    for f in (a, b):  # obsmat: frame id x z y vx vz vy
+        f.write_text("".join(f"{10 * k} 1 {0.4 * k} 0 1 0 0 0\n" for k in range(30)))
+    res = crowdmap("map", a, b, "--half-life", "60", "--out", tmp_path / "m.npz")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"crowdmap: error: --half-life: {a} has no clock (its time counts from its own first "
+        "frame), so several recordings cannot be put in order; give one recording, or ATC "
+        "files or ROS bags"
+    ]
+    res = crowdmap("map", a, "--half-life", "60", "--out", tmp_path / "m.npz")
+    assert res.returncode == 0, res.stderr
+    res = crowdmap("map", a, "--half-life", "0", "--out", tmp_path / "m.npz")
+    assert res.returncode == 2 and "--half-life: expected a time > 0 s" in res.stderr
 
 
 @pytest.mark.parametrize(

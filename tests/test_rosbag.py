@@ -50,6 +50,7 @@ def test_a_written_bag_reads_back_to_the_same_people_and_odometry(tmp_path: Path
     assert rec.frame == "odom"
     t0 = e["t"][0]
     np.testing.assert_allclose(rec.odometry[:, 0], e["t"] - t0, atol=1e-9)
+    assert rec.tracks.clock == pytest.approx(t0, abs=1e-9)  # the bag's time of t = 0
     np.testing.assert_allclose(rec.odometry[:, 1:], e["odometry"], atol=1e-9)
     # the people come back in the odometry frame: each detection placed by its odometry pose
     step = np.searchsorted(e["t"], e["pt"])

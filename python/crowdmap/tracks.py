@@ -31,6 +31,11 @@ class Tracks:
     source
         Where the tracks came from (a file path or a description), for error messages and
         map metadata.
+    clock
+        The absolute time of ``t = 0``, Unix seconds, for a recording that states it (ATC
+        files, ROS bags); None for one timed from its own first frame (ETH/UCY, THÖR).
+        With it, several recordings share one time line (``clock + t``), as forgetting
+        across them needs.
 
     Raises
     ------
@@ -43,6 +48,7 @@ class Tracks:
     t: NDArray[np.float64]
     xy: NDArray[np.float64]
     source: str = ""
+    clock: float | None = None
 
     def __post_init__(self) -> None:
         ids = np.asarray(self.id)
@@ -59,17 +65,28 @@ class Tracks:
         same = ids[1:] == ids[:-1]
         if np.any(ids[1:] < ids[:-1]) or np.any(same & (t[1:] <= t[:-1])):
             raise InputError("tracks: expected samples sorted by id, then strictly increasing t")
+        if self.clock is not None and not np.isfinite(self.clock):
+            raise InputError(f"clock: expected a finite time in s or None, got {self.clock!r}")
         object.__setattr__(self, "id", ids)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "xy", xy)
+        if self.clock is not None:
+            object.__setattr__(self, "clock", float(self.clock))
 
     @classmethod
-    def from_unsorted(cls, id: ArrayLike, t: ArrayLike, xy: ArrayLike, source: str = "") -> Tracks:
+    def from_unsorted(
+        cls,
+        id: ArrayLike,
+        t: ArrayLike,
+        xy: ArrayLike,
+        source: str = "",
+        clock: float | None = None,
+    ) -> Tracks:
         """Sort samples by (id, t) and build `Tracks` (same parameters as the class)."""
         ids = np.asarray(id)
         tt = as_array(t, "t")
         order = np.lexsort((tt, ids))
-        return cls(ids[order], tt[order], np.asarray(xy, dtype=np.float64)[order], source)
+        return cls(ids[order], tt[order], np.asarray(xy, dtype=np.float64)[order], source, clock)
 
     def __len__(self) -> int:
         return int(self.id.shape[0])

@@ -194,6 +194,16 @@ def map_command(
             show_default=False,
         ),
     ] = None,
+    half_life: Annotated[
+        float | None,
+        typer.Option(
+            "--half-life",
+            help="Forget exponentially: an observation's weight halves every this many "
+            "seconds before the newest one (default: keep everything). Several recordings "
+            "are placed on one time line by their clock (ATC files, ROS bags).",
+            show_default=False,
+        ),
+    ] = None,
     plot: Annotated[
         Path | None,
         typer.Option(
@@ -227,6 +237,8 @@ def map_command(
 
         check_figure_path(plot, "--plot")
     check_writable(out, "--out")
+    if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
+        raise InputError(f"--half-life: expected a time > 0 s, got {half_life:g}")
     if ros is not None:
         check_writable(ros, "--ros")
     if cliff_out is not None:
@@ -242,6 +254,7 @@ def map_command(
         dt=dt,
         seed=seed,
         borrow_neighbours=borrow_neighbours,
+        half_life=half_life,
     )
     if data:
         all_tracks = _load_tracks(
@@ -250,9 +263,21 @@ def map_command(
     else:
         all_tracks = [two_lane_corridor(seed=seed)]
         typer.echo(f"no DATA given: mapping a {all_tracks[0].source}")
+    if half_life is not None and len(all_tracks) > 1:
+        unclocked = next((tr.source for tr in all_tracks if tr.clock is None), None)
+        if unclocked is not None:
+            raise InputError(
+                f"--half-life: {unclocked} has no clock (its time counts from its own first "
+                "frame), so several recordings cannot be put in order; give one recording, "
+                "or ATC files or ROS bags"
+            )
     for tracks in all_tracks:
-        obs = observations_from_tracks(tracks, dt=dt, stride=stride, until=until)
-        mapper.partial_fit(obs, source=tracks.source)
+        obs, start = observations_from_tracks(
+            tracks, dt=dt, stride=stride, until=until, return_time=True
+        )
+        # forgetting ages each observation from its window's start on the shared clock
+        when = start + (tracks.clock or 0.0) if half_life is not None else None
+        mapper.partial_fit(obs, source=tracks.source, time=when)
         watch_recording(mapper, tracks, until)
     flow_map = mapper.flow_map()
     written = flow_map.save(out)
@@ -263,6 +288,7 @@ def map_command(
         f"({float(n_modes[n_modes > 0].mean()) if np.any(n_modes) else 0:.2f} directions each); "
         f"{mapper.n_observations_} observations, {mapper.n_slow_} slower than "
         f"{min_speed:g} m/s, {mapper.n_outside_} outside the map"
+        + ("" if half_life is None else f"; forgetting with a half-life of {half_life:g} s")
     )
     if plot is not None:
         _plot(flow_map, data, plot)

@@ -75,11 +75,12 @@ def tracks_from_rows(
     xy: NDArray[np.float64],
     lines: NDArray[np.int64],
     frame_rate: float,
+    clock: float | None = None,
 ) -> Tracks:
     """Check ids and frame order row by row, convert frames to seconds and sort.
 
     Time is ``(frame - first frame of the file) / frame_rate``. Within one pedestrian the
-    frames must strictly increase in file order.
+    frames must strictly increase in file order. `clock` is the tracks' `Tracks.clock`.
     """
     if np.any(ids != np.round(ids)):
         bad = int(np.flatnonzero(ids != np.round(ids))[0])
@@ -101,7 +102,7 @@ def tracks_from_rows(
             f"{int(lines[before])}); expected increasing frames per track",
         )
     t = (frames - frames.min()) / frame_rate
-    tracks = Tracks(pid[order], t[order], xy[order], source=str(path))
+    tracks = Tracks(pid[order], t[order], xy[order], source=str(path), clock=clock)
     _check_speed(path, tracks, frame_rate)
     return tracks
 

@@ -8,9 +8,9 @@ Two layouts, told apart by their column count (comma-separated, no header):
   positions in millimetres and velocity in mm/s.
 
 ``time`` is Unix seconds (with milliseconds). The tracks' time is seconds since the file's
-first row. Only the positions are kept: crowdmap computes each movement from two
-positions 1 s apart, as for every other recording (the speed and angle columns are that
-tracker's own estimates).
+first row, whose Unix time is their `Tracks.clock`. Only the positions are kept: crowdmap
+computes each movement from two positions 1 s apart, as for every other recording (the
+speed and angle columns are that tracker's own estimates).
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ def read_atc(path: str | PathLike[str]) -> Tracks:
     Returns
     -------
     Tracks
-        Positions in metres, time in seconds since the first row.
+        Positions in metres, time in seconds since the first row; ``clock`` the first
+        row's Unix time.
 
     Raises
     ------
@@ -51,4 +52,7 @@ def read_atc(path: str | PathLike[str]) -> Tracks:
     p = Path(path)
     values, lines = read_table(p, tuple(LAYOUTS), "ATC: 6 or 8 columns", delimiter=",")
     _, scale = LAYOUTS[values.shape[1]]
-    return tracks_from_rows(p, values[:, 0], values[:, 1], values[:, 2:4] * scale, lines, 1.0)
+    unix = values[:, 0]
+    return tracks_from_rows(
+        p, unix, values[:, 1], values[:, 2:4] * scale, lines, 1.0, clock=float(unix.min())
+    )

@@ -21,7 +21,8 @@ as the robot's own edge (it replaces tf's copy of that edge). People at a time o
 frame tf cannot place are refused, naming the frame. A bag without odometry is read in the
 topmost frame above its people's in tf, which must be a fixed frame (not ``base_link`` or
 ``base_footprint``). Times are the bag's receive times, in seconds from the first people or
-odometry message read; tf transforms are placed at their messages' receive times too.
+odometry message read (whose receive time, in the bag's clock, is the tracks'
+`Tracks.clock`); tf transforms are placed at their messages' receive times too.
 Positions are taken in 3-D through tf and kept in x, y.
 
 `write_rosbag` writes the same message types (people as ``TrackedPersons`` in the robot
@@ -374,7 +375,7 @@ def _tracks(
         k = twice[0]
         name = next(n for n, i in names.items() if i == pid[k])
         raise file_error(p, None, f"{topic}: person {name!r} twice at {pt[k]:g} s")
-    return Tracks(pid, pt, pxy, source=str(p))
+    return Tracks(pid, pt, pxy, source=str(p), clock=t0)
 
 
 def write_rosbag(
