@@ -9,7 +9,9 @@ in the first 60 % of the recording and scored on those starting after it) and ev
 hour with train and test tracks (built on the hour's train tracks, scored on its test
 tracks; 1 m cells centred on integer coordinates, as CLiFF-maps are). Rows: every
 `CrowdMapper` selection rule, the default rule with 8-direction modes, the default and the
-``"q"`` rule with spatial smoothing (``borrow_neighbours``), and the baselines: all eight
+``"q"`` rule with spatial smoothing (``borrow_neighbours``), the default rule with
+exponential forgetting (``half_life``, `HALF_LIVES`, the map as of the last training
+movement), and the baselines: all eight
 directions in every mapped cell ("uninformed") and each cell's most frequent of eight
 compass directions ("histogram"), also smoothed the same way. Observations slower than
 the mapper's min_speed are excluded from building and scoring alike, for every row.
@@ -41,6 +43,9 @@ ETH_UCY = ("hotel", "zara01", "zara02")
 SPLIT = 0.6
 DP_ALPHA = 1.0  # movements: the Dirichlet process's concentration, its customary unit value
 BOOTSTRAP = 2000  # resamples of the cells
+#: Forgetting half-lives, s (two and ten minutes; hotel's first 60 % lasts seven): does
+#: weighing the newest movements more follow a flow that shifts within a recording?
+HALF_LIVES = (120.0, 600.0)
 
 
 def cell_bootstrap(
@@ -88,14 +93,19 @@ def against_histogram(
         print(line)
 
 
-def recordings(root: Path) -> list[tuple[str, np.ndarray, np.ndarray, tuple[float, float]]]:
-    """(name, train observations, test observations, the mapper's grid origin) each."""
+Recording = tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]
+
+
+def recordings(root: Path) -> list[Recording]:
+    """(name, train observations, their window starts in s, test observations, the mapper's
+    grid origin) each."""
     out = []
     for scene in ETH_UCY:
         tracks = read_tracks(root / "eth_ucy" / scene)
         split = tracks.t.min() + SPLIT * tracks.duration
-        train = observations_from_tracks(tracks, until=split)
-        out.append((scene, train, observations_from_tracks(tracks, start=split), (0.0, 0.0)))
+        train, when = observations_from_tracks(tracks, until=split, return_time=True)
+        test = observations_from_tracks(tracks, start=split)
+        out.append((scene, train, when, test, (0.0, 0.0)))
     atc = root / "atc" / "tracks"
     hours = sorted(
         int(m.group(1))
@@ -104,9 +114,10 @@ def recordings(root: Path) -> list[tuple[str, np.ndarray, np.ndarray, tuple[floa
         and (atc / f"atc-1024-{m.group(1)}_test.csv").is_file()
     )
     for h in hours:
-        train = observations_from_tracks(read_tracks(atc / f"atc-1024-{h}_train.csv", "atc"))
+        train_tracks = read_tracks(atc / f"atc-1024-{h}_train.csv", "atc")
+        train, when = observations_from_tracks(train_tracks, return_time=True)
         test = observations_from_tracks(read_tracks(atc / f"atc-1024-{h}_test.csv", "atc"))
-        out.append((f"ATC {h}:00", train, test, (-0.5, -0.5)))
+        out.append((f"ATC {h}:00", train, when, test, (-0.5, -0.5)))
     return out
 
 
@@ -117,14 +128,20 @@ def main(root: Path) -> None:
         f"{'dirs':>5s} {'NLL':>6s} {'NLL DP':>6s}"
     )
     rng = np.random.default_rng(0)
-    for name, train, test, origin in recordings(root):
+    for name, train, when, test, origin in recordings(root):
         default = CrowdMapper(origin=origin)
         fast_train = train[train[:, 2] / default.dt >= default.min_speed]
         fast_test = test[test[:, 2] / default.dt >= default.min_speed]
 
-        def build(train: np.ndarray = train, origin: tuple = origin, **options: object) -> FlowMap:
+        def build(
+            train: np.ndarray = train,
+            origin: tuple = origin,
+            when: np.ndarray = when,
+            **options: object,
+        ) -> FlowMap:
             mapper = CrowdMapper(origin=origin, **options)  # type: ignore[arg-type]
-            return mapper.fit(train).flow_map()
+            time = when if options.get("half_life") is not None else None
+            return mapper.fit(train, time=time).flow_map()
 
         rows: list[tuple[str, FlowMap]] = [
             (selection, build(selection=selection)) for selection in SELECTIONS
@@ -133,6 +150,8 @@ def main(root: Path) -> None:
         rows.append(("mean, median direction", build(mode_direction="median")))
         rows.append(("mean, smoothed", build(borrow_neighbours=True)))
         rows.append(("q, smoothed", build(selection="q", borrow_neighbours=True)))
+        for half_life in HALF_LIVES:
+            rows.append((f"mean, half-life {half_life:g} s", build(half_life=half_life)))
         reference = rows[0][1]
         rows.append(("uninformed (8 dirs)", uninformed_map(reference)))
         histogram = histogram_map(fast_train, reference)
