@@ -27,14 +27,25 @@ pub struct FlowScore {
     pub empty: f64,
 }
 
-/// `a` (within one turn of (-pi, pi]) wrapped to (-pi, pi], without a division.
+/// `a` wrapped to (-pi, pi]: one addition for an angle within one turn of that range (a
+/// wrapped heading plus a wrapped direction), a division only beyond it.
 fn wrap(a: f64) -> f64 {
-    if a > PI {
+    let once = if a > PI {
         a - 2.0 * PI
     } else if a <= -PI {
         a + 2.0 * PI
     } else {
-        a
+        return a;
+    };
+    if once > PI || once <= -PI {
+        let w = PI - (PI - a).rem_euclid(2.0 * PI);
+        if w <= -PI {
+            w + 2.0 * PI
+        } else {
+            w
+        }
+    } else {
+        once
     }
 }
 
@@ -69,13 +80,19 @@ fn score(grid: &FlowGrid, s: FlowScore, x: f64, y: f64, theta: f64) -> f64 {
 
 /// A sum of logarithms taken one `ln` per 16 factors (ln is the costliest step of the
 /// flow kernels): factors are multiplied, and the product is folded into the sum every
-/// 16th factor. Callers keep each factor within a range whose 16th power stays far from
-/// under- and overflow.
+/// 16th factor, or as soon as it leaves [`FOLD_BELOW`, `FOLD_ABOVE`], so that no product
+/// under- or overflows whatever the factors (each finite and positive). Within that range
+/// the sum is the same, to the bit, as with a fold every 16th factor only.
 struct LogProduct {
     log_sum: f64,
     product: f64,
     n: usize,
 }
+
+/// Bounds of the running product, far inside f64's range (about 1e-308 to 1e308), so that
+/// one more factor of up to 1e150 or down to 1e-150 cannot leave it.
+const FOLD_BELOW: f64 = 1e-150;
+const FOLD_ABOVE: f64 = 1e150;
 
 impl LogProduct {
     fn new() -> Self {
@@ -89,10 +106,16 @@ impl LogProduct {
     fn push(&mut self, factor: f64) {
         self.product *= factor;
         self.n += 1;
-        if self.n.is_multiple_of(16) {
+        if self.n.is_multiple_of(16) || !(self.product >= FOLD_BELOW && self.product <= FOLD_ABOVE)
+        {
             self.log_sum += self.product.ln();
             self.product = 1.0;
         }
+    }
+
+    /// Add a factor given by its logarithm (one too large or too small for an f64).
+    fn push_ln(&mut self, log_factor: f64) {
+        self.log_sum += log_factor;
     }
 
     fn ln(self) -> f64 {
@@ -113,8 +136,8 @@ pub fn log_likelihood(
     let tiny = log_tiny.exp();
     let one = |p: &[f64; 3]| -> f64 {
         let (sin, cos) = p[2].sin_cos();
-        // Clamping each factor at exp(log_tiny) keeps a product of 16 above 1e-22^16, far
-        // from underflow, and equals clamping each log.
+        // Clamping each factor at exp(log_tiny) equals clamping each log; `LogProduct`
+        // folds the product before it underflows.
         let mut total = LogProduct::new();
         for o in obs {
             let x = p[0] + cos * o[0] - sin * o[1];
@@ -167,9 +190,10 @@ pub fn mixture_log_likelihood(
     let trig: Vec<(f64, f64)> = obs.iter().map(|o| o[3].sin_cos()).collect();
     let one = |p: &[f64; 3]| -> f64 {
         let (sin, cos) = p[2].sin_cos();
-        // Each factor is at least eps (the binding checks unwatched >= ln eps) and at most
-        // about 1e3 (peak densities over p_ref times rho), so 16 of them stay far inside
-        // the f64 range for any eps above 1e-15.
+        // Each factor is at least eps (the binding checks unwatched >= ln eps); above, it
+        // is unbounded (a movement far faster than p_ref expects, in a cell whose speeds
+        // spread wider). `LogProduct` folds the product before it overflows, and a factor
+        // that overflows on its own is added by its logarithm.
         let mut total = LogProduct::new();
         for (i, o) in obs.iter().enumerate() {
             let x = p[0] + cos * o[0] - sin * o[1];
@@ -199,15 +223,40 @@ pub fn mixture_log_likelihood(
                 let l = o[2];
                 let first = cell * grid.k * MODE_WIDTH;
                 let modes = &grid.modes[first..first + n * MODE_WIDTH];
-                let mut sum = 0.0;
-                for m in modes.chunks_exact(MODE_WIDTH) {
+                let exponent = |m: &[f64]| {
                     let cos_d = cos_phi * m[0] + sin_phi * m[1];
                     let dl = l - m[4];
-                    sum += (m[3] + m[2] * cos_d - m[5] * dl * dl + c).exp();
+                    m[3] + m[2] * cos_d - m[5] * dl * dl + c
+                };
+                let mut sum = 0.0;
+                for m in modes.chunks_exact(MODE_WIDTH) {
+                    sum += exponent(m).exp();
+                }
+                if sum == f64::INFINITY && grid.presence[cell] > 0.0 {
+                    // log[(1 - eps) rho sum + eps] from the exponents (log-sum-exp); eps is
+                    // then negligible
+                    let top = modes
+                        .chunks_exact(MODE_WIDTH)
+                        .map(exponent)
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    let rest: f64 = modes
+                        .chunks_exact(MODE_WIDTH)
+                        .map(|m| (exponent(m) - top).exp())
+                        .sum();
+                    total.push_ln(grid.presence[cell].ln() + top + rest.ln());
+                    continue;
                 }
                 sum
             };
-            total.push(grid.presence[cell] * ratio + grid.eps);
+            let presence = grid.presence[cell];
+            // a cell with rho = 0 scores eps whatever the ratio (0 x inf would be NaN)
+            total.push(
+                (if presence > 0.0 {
+                    presence * ratio
+                } else {
+                    0.0
+                }) + grid.eps,
+            );
         }
         total.ln()
     };
@@ -317,6 +366,86 @@ mod tests {
         assert!((ll[1] - (0.09f64 + 0.1).ln()).abs() < 1e-12);
         assert_eq!(ll[2], 0.0);
         assert_eq!(ll[3], 0.0);
+    }
+
+    #[test]
+    fn many_tiny_factors_do_not_underflow() {
+        // floor 0: every movement off the grid scores the clamp exp(-50); 40 of them
+        // multiplied would be 1e-869, below the smallest f64
+        let (angles, scale) = ([0.0], [1.0 / PI]);
+        let grid = FlowGrid {
+            origin: [0.0, 0.0],
+            resolution: 1.0,
+            rows: 1,
+            cols: 1,
+            k: 1,
+            angles: &angles,
+            scale: &scale,
+        };
+        let s = FlowScore {
+            floor: 0.0,
+            empty: 0.0,
+        };
+        let obs = [[100.0, 0.0, 1.0, 0.0]; 40];
+        let ll = log_likelihood(&grid, s, &[[0.5, 0.5, 0.0]], &obs, -50.0);
+        assert!((ll[0] + 2000.0).abs() < 1e-9, "{}", ll[0]);
+    }
+
+    #[test]
+    fn a_heading_many_turns_round_scores_as_its_wrapped_angle() {
+        let (angles, scale) = ([0.0], [1.0 / PI]);
+        let grid = FlowGrid {
+            origin: [-10.0, -10.0],
+            resolution: 20.0,
+            rows: 1,
+            cols: 1,
+            k: 1,
+            angles: &angles,
+            scale: &scale,
+        };
+        let s = FlowScore {
+            floor: 0.2,
+            empty: 0.0,
+        };
+        let obs = [[0.0, 0.0, 1.0, 0.3]];
+        let poses = [
+            [0.0, 0.0, 0.5],
+            [0.0, 0.0, 0.5 + 4.0 * PI],
+            [0.0, 0.0, 0.5 - 6.0 * PI],
+        ];
+        let ll = log_likelihood(&grid, s, &poses, &obs, -50.0);
+        assert!(
+            (ll[1] - ll[0]).abs() < 1e-9 && (ll[2] - ll[0]).abs() < 1e-9,
+            "{ll:?}"
+        );
+    }
+
+    #[test]
+    fn mixture_factors_beyond_f64_stay_finite() {
+        // one mode whose exponent is 800 for the movement (exp overflows), and 20 such
+        // movements (a product of ratios of e^100 would overflow too)
+        let mut modes = vec![0.0; MODE_WIDTH];
+        modes.copy_from_slice(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        let (n_modes, presence) = ([1], [0.9]);
+        let grid = MixtureGrid {
+            origin: [0.0, 0.0],
+            resolution: 1.0,
+            rows: 1,
+            cols: 1,
+            k: 1,
+            modes: &modes,
+            n_modes: &n_modes,
+            presence: &presence,
+            eps: 0.1,
+            unwatched: 1.0,
+        };
+        let poses = [[0.5, 0.5, 0.0]];
+        let huge = mixture_log_likelihood(&grid, &poses, &[[0.0, 0.0, 1.0, 0.0]], &[800.0]);
+        assert!((huge[0] - (0.9f64.ln() + 800.0)).abs() < 1e-9, "{huge:?}");
+        let obs = [[0.0, 0.0, 1.0, 0.0]; 20];
+        let many = mixture_log_likelihood(&grid, &poses, &obs, &[100.0; 20]);
+        let one = (0.9 * 100f64.exp() + 0.1).ln();
+        assert!((many[0] - 20.0 * one).abs() < 1e-9, "{many:?}");
     }
 
     #[test]

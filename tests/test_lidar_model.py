@@ -360,3 +360,18 @@ def test_poses_closer_to_a_round_obstacle_do_not_score_better():
     ll_true = model.log_likelihood(truth[None], scan)[0]
     assert np.all(model.log_likelihood(inward, scan) < ll_true)
     assert np.all(model.log_likelihood(outward, scan) < ll_true)
+
+
+@pytest.mark.parametrize(("n", "max_beams"), [(360, 60), (100, 60), (119, 60), (30, 60)])
+def test_the_used_beams_span_the_whole_scan(room, n: int, max_beams: int) -> None:
+    scene, _, _, _ = room
+    grid, occupied = occupancy_grid(scene)
+    angles = -np.pi + 2 * np.pi * np.arange(n) / n
+    model = LikelihoodFieldModel(grid, occupied, angles, max_beams=max_beams)
+    used = min(n, max_beams)
+    assert model.beams.size == used and np.all(np.diff(model.beams) > 0)
+    # evenly over the scan: no gap between used beams more than one beam wider than another
+    gaps = np.diff(np.r_[model.beams, model.beams[0] + n])
+    assert gaps.max() - gaps.min() <= 1
+    if n % used == 0:  # every (n / used)-th beam, from the first
+        assert np.array_equal(model.beams, np.arange(0, n, n // used))

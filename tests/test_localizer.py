@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from crowdmap import InputError
@@ -171,3 +173,43 @@ def test_the_flow_term_steers_a_wide_cloud_fully_and_a_tight_one_hardly():
     assert Fusion(cell_gate=False).cell_weight(tight, 1.0) == 1.0
     with pytest.raises(InputError, match=r"Fusion\.cell_gate"):
         Fusion(cell_gate="yes")  # type: ignore[arg-type]
+
+
+class SharpFlow:
+    """A flow model that pins x to 0 within 1 cm, on a map of 1 m cells."""
+
+    flow_map = SimpleNamespace(grid=SimpleNamespace(resolution=1.0))
+
+    def log_likelihood(self, poses: np.ndarray, observations: np.ndarray) -> np.ndarray:
+        return -0.5 * (poses[:, 0] / 0.01) ** 2
+
+    def effective_count(self, observations: np.ndarray) -> float:
+        return float(len(observations))
+
+
+class BlindLidar:
+    """A lidar model that finds no usable beam in any scan."""
+
+    def usable_beams(self, scan: np.ndarray, people: object) -> np.ndarray:
+        return np.zeros(len(scan), dtype=bool)
+
+    def log_likelihood(self, *args: object) -> np.ndarray:
+        raise AssertionError("a scan without usable beams is not scored")
+
+
+def test_the_fused_filter_tempers_the_crowd_when_the_scan_has_nothing_to_say():
+    config = FilterConfig(n_particles=500, init_std=(0.5, 0.5, 0.1))
+    fused = ParticleLocalizer(
+        np.zeros(3),
+        config,
+        lidar=BlindLidar(),
+        flow=SharpFlow(),
+        seed=0,  # type: ignore[arg-type]
+    )
+    fused.step([0.3, 0.0, 0.0], scan=np.full(8, 10.0), movements=np.ones((5, 4)))
+    (lam,) = fused.last_tempering
+    assert 0 < lam < 1  # alone, the flow term would keep a handful of particles
+    assert fused.filter.effective_sample_size == pytest.approx(0.5 * 500, rel=0.01)
+    crowd = ParticleLocalizer(np.zeros(3), config, flow=SharpFlow(), seed=0)  # type: ignore[arg-type]
+    crowd.step([0.3, 0.0, 0.0], movements=np.ones((5, 4)))
+    assert crowd.last_tempering == () and crowd.filter.effective_sample_size < 20

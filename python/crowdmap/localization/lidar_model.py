@@ -154,8 +154,10 @@ class LikelihoodFieldModel:
             beam_skip_error_threshold, "beam_skip_error_threshold"
         )
         self.scan_size = int(angles.size)
-        step = max(1, angles.size // int(max_beams))
-        self.beams = np.arange(0, angles.size, step)[: int(max_beams)]
+        # beam k * B // n for n = min(B, max_beams): every step-th beam when n divides B,
+        # otherwise as evenly over the whole scan as whole beams allow
+        used = min(self.scan_size, int(max_beams))
+        self.beams = np.arange(used) * self.scan_size // used
         self.beam_angles = angles[self.beams]
         # unit vectors of the used beams in the robot frame, for the people test
         self._beam_dirs = np.column_stack((np.cos(self.beam_angles), np.sin(self.beam_angles)))

@@ -277,7 +277,8 @@ class ParticleLocalizer:
             seed=seed,
         )
         self.filter.initialize(_pose(start, "start"), cfg.init_std)
-        self.last_tempering: tuple[float, ...] = ()  # the fused update's exponents
+        # the fused filter's last exponents, one per model with data then (the lidar's first)
+        self.last_tempering: tuple[float, ...] = ()
         self.n_dropped_movements = 0  # oldest movements beyond config.max_buffer
         self._odom = np.zeros(3)  # the integrated odometry, in its own frame
         self._buffer = np.zeros((0, 4))  # movements since the last update, odometry frame
@@ -294,7 +295,7 @@ class ParticleLocalizer:
         self._odom = _apply_increment(before, _pose(odometry, "odometry"))
         if movements is not None:
             seen = as_array(movements, "movements", ncols=4)
-            if seen.size:
+            if seen.size and self.flow is not None:  # kept only for a model that scores them
                 placed = robot_to_world_observations(seen, self._odom)
                 kept = np.concatenate((self._buffer, placed))
                 self.n_dropped_movements += max(0, len(kept) - self.config.max_buffer)
@@ -317,34 +318,38 @@ class ParticleLocalizer:
 
     def _update(self, scan: ArrayLike | None, people: ArrayLike | None) -> None:
         pf = self.filter
-        terms: list[tuple[NDArray[np.float64], float]] = []  # (log-likelihood, observations)
+        # (log-likelihood, observations, is the flow's) of each model with data now
+        terms: list[tuple[NDArray[np.float64], float, bool]] = []
         if self.lidar is not None and scan is not None:
             used = self.lidar.usable_beams(scan, people)
             if used.any():
                 ll = self.lidar.log_likelihood(pf.particles, scan, people)
-                terms.append((ll, float(np.count_nonzero(used))))
+                terms.append((ll, float(np.count_nonzero(used)), False))
         if self.flow is not None and len(self._buffer):
             crowd = world_to_robot_observations(self._buffer, self._odom)
             self._buffer = np.zeros((0, 4))
-            terms.append(
-                (self.flow.log_likelihood(pf.particles, crowd), self.flow.effective_count(crowd))
-            )
+            ll = self.flow.log_likelihood(pf.particles, crowd)
+            terms.append((ll, self.flow.effective_count(crowd), True))
         if not terms:
             return
-        if len(terms) == 1:
-            ll, n = terms[0]
+        if self.lidar is None or self.flow is None:
+            ll, n, _ = terms[0]
         else:
-            lams = [self.fusion.temper(pf.log_weights, t) for t, _ in terms]
-            assert self.flow is not None  # two terms: the lidar's, then the flow's
-            lams[1] *= self.fusion.cell_weight(
-                pf.estimate().covariance, self.flow.flow_map.grid.resolution
-            )
+            # fused: each model is tempered on its own, and the flow's gated by the cell,
+            # whether or not the other model has data in this update (`Fusion`)
+            lams = [self.fusion.temper(pf.log_weights, t) for t, _, _ in terms]
+            for i, (_, _, is_flow) in enumerate(terms):
+                if is_flow:
+                    lams[i] *= self.fusion.cell_weight(
+                        pf.estimate().covariance, self.flow.flow_map.grid.resolution
+                    )
             self.last_tempering = tuple(lams)
-            # two terms, so the sum is an array, never its start value 0
+            # at least one term, so the sum is an array, never its start value 0
             ll = cast(
-                "NDArray[np.float64]", sum(lam * t for lam, (t, _) in zip(lams, terms, strict=True))
+                "NDArray[np.float64]",
+                sum(lam * t for lam, (t, _, _) in zip(lams, terms, strict=True)),
             )
-            n = sum(lam * c for lam, (_, c) in zip(lams, terms, strict=True))
+            n = sum(lam * c for lam, (_, c, _) in zip(lams, terms, strict=True))
         pf.update(ll, n_observations=max(1, round(n)))
 
 
