@@ -296,8 +296,13 @@ def test_evaluate_map_warns_when_the_map_misses_the_data(tmp_path: Path) -> None
     near = np.column_stack((rng.uniform(0, 3, (100, 2)), np.ones(100), np.zeros(100)))
     CrowdMapper(seed=0).partial_fit(near).flow_map().save(tmp_path / "m.npz")
     res = crowdmap("evaluate-map", tmp_path / "m.npz", data, "--format", "atc", "--json")
-    assert res.returncode == 0 and "none of the 9 movements starts in a mapped cell" in res.stderr
+    assert res.returncode == 0 and "none of the 9 movements start in a mapped cell" in res.stderr
     assert json.loads(res.stdout)["nll_mapped"] is None  # strict JSON: no NaN
+    # a third of the data on the map is still most of it off: warned too
+    near_track = [f"{t},2,{0.2 + 0.5 * t},1,0.5,0" for t in range(6)]
+    some = _atc_rows(tmp_path / "some.csv", rows + near_track)
+    res = crowdmap("evaluate-map", tmp_path / "m.npz", some, "--format", "atc")
+    assert res.returncode == 0 and "only 35.7 % of the 14 movements start in" in res.stderr
 
 
 def test_a_map_on_crowdmaps_own_grid_round_trips_cell_by_cell(tmp_path: Path) -> None:

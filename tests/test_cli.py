@@ -243,6 +243,23 @@ def test_outputs_are_checked_before_any_work(tmp_path):
     assert not (tmp_path / "m.npz").exists()
 
 
+def test_two_outputs_of_one_command_never_share_a_file(tmp_path):
+    """Writing the CLiFF-map over the flow map (or any output over another) is refused
+    before any work, naming both options."""
+    for args, message in (
+        (["map", "--out", "m.npz", "--cliff", "m.npz"], "--cliff m.npz: --out writes"),
+        (["map", "--out", "m", "--cliff", "m.npz"], "--cliff m.npz: --out writes"),
+        (
+            ["map", "--out", "m.npz", "--cliff", "r.yaml", "--ros", "r.pgm"],
+            "--ros r.yaml: --cliff writes",
+        ),
+    ):
+        res = crowdmap(*args, cwd=tmp_path)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, (args, res.stderr)
+        assert res.stderr.startswith(f"crowdmap: error: {message} this file too"), res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_what_the_readme_commands_write_is_ignored_by_git():
     """Running the README's commands in a clone leaves no untracked file behind."""
     import re

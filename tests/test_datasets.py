@@ -275,3 +275,15 @@ def test_folder_without_data_file_is_an_input_error(tmp_path: Path, fmt: str, ra
         read_tracks(folder, format=fmt, frame_rate=rate)
     message = str(exc.value)
     assert "\n" not in message and str(folder) in message
+
+
+def test_a_recording_read_in_the_default_format_by_mistake_says_which_to_give(tmp_path: Path):
+    atc = tmp_path / "hour.csv"
+    atc.write_text("100.0,7,1.0,2.0,1.0,0.0\n")
+    with pytest.raises(InputError, match=r"hour\.csv:1: expected 8 columns .*--format atc or thor"):
+        read_tracks(atc)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    with pytest.raises(InputError, match=r"bag: a ROS 2 bag .* \(--format rosbag\)"):
+        read_tracks(bag)

@@ -102,6 +102,10 @@ def test_a_scene_file_by_path(tmp_path):
         (lambda r: r["pedestrians"][0].update(count=3000), "lower the density"),
         (lambda r: r["pedestrians"][0].update(behavior="boids"), "pedestrians[0].behavior"),
         (lambda r: r.update(bounds=[0, 0, -1, 10]), "bounds: expected"),
+        (  # a misspelt field: the unknown name first, the missing one beside it
+            lambda r: r.update(robots=r.pop("robot")),
+            "robots: unknown field (and 1 more: robot: missing field)",
+        ),
     ],
 )
 def test_bad_scenes_name_the_file_and_field(change, expected):

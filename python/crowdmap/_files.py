@@ -67,6 +67,36 @@ def read_npz(
         raise file_error(p, None, f"not a readable .npz {what} ({exc})") from None
 
 
+def npz_path(path: Path) -> Path:
+    """`path` as numpy names the ``.npz`` it writes there (``.npz`` appended if missing)."""
+    p = Path(path)
+    return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
+
+
+def check_distinct(outputs: dict[str, list[Path]]) -> None:
+    """Refuse two outputs of one command that would write the same file.
+
+    Parameters
+    ----------
+    outputs
+        Option name -> the files it writes (after any suffix it appends).
+
+    Raises
+    ------
+    InputError
+        Naming both options and the file.
+    """
+    seen: dict[Path, str] = {}
+    for option, paths in outputs.items():
+        for path in paths:
+            key = Path(os.path.abspath(path))
+            if key in seen and seen[key] != option:
+                raise InputError(
+                    f"{option} {path}: {seen[key]} writes this file too; give them different names"
+                )
+            seen.setdefault(key, option)
+
+
 def check_writable(path: Path, option: str, folder: bool = False) -> Path:
     """`path` if a command may write it there, checked before any work starts.
 

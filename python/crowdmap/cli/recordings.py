@@ -11,7 +11,13 @@ import numpy as np
 import typer
 from tqdm import tqdm
 
-from crowdmap._files import check_writable, save_figure, write_text
+from crowdmap._files import (
+    check_distinct,
+    check_writable,
+    npz_path,
+    save_figure,
+    write_text,
+)
 from crowdmap.cli._common import (
     JsonOpt,
     ResolutionOpt,
@@ -243,6 +249,14 @@ def map_command(
         check_writable(ros, "--ros")
     if cliff_out is not None:
         check_writable(cliff_out, "--cliff")
+    check_distinct(
+        {
+            "--out": [npz_path(out)],
+            "--cliff": [] if cliff_out is None else [cliff_out],
+            "--ros": [] if ros is None else [ros.with_suffix(".pgm"), ros.with_suffix(".yaml")],
+            "--plot": [] if plot is None else [plot],
+        }
+    )
     mapper = CrowdMapper(
         resolution=resolution,
         origin=tuple(parse_point(origin, "--origin")),
@@ -420,10 +434,12 @@ def evaluate_map_command(
             f"\nCLiFF-map: {cliff.n_repaired} covariances raised to positive definite, "
             f"{cliff.n_renormalised} cells' weights rescaled to sum to 1"
         )
-    if score.coverage == 0:
+    if score.n_observations and score.coverage < 0.5:
+        # as replay-localize: most of the data off the map is a map of another place or frame
+        share = "none" if score.coverage == 0 else f"only {100 * score.coverage:.1f} %"
         typer.echo(
-            f"crowdmap: warning: none of the {score.n_observations} movements starts in a "
-            "mapped cell: does the map cover the data (same frame, same units)?",
+            f"crowdmap: warning: {share} of the {score.n_observations} movements start in a "
+            "mapped cell: does the map cover the data (same place, frame and units)?",
             err=True,
         )
     if as_json:

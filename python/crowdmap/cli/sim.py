@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from crowdmap._files import check_writable, save_figure
+from crowdmap._files import check_distinct, check_writable, npz_path, save_figure
 from crowdmap.cli._common import SceneArg, SceneFileOpt, SeedOpt, scene_from, sim_progress
 from crowdmap.errors import InputError
 from crowdmap.sim.scene import builtin_scenes, load_scene
@@ -100,6 +100,14 @@ def simulate_command(
         check_writable(rosbag, "--rosbag", folder=True)
         if rosbag.exists():
             raise InputError(f"--rosbag {rosbag}: exists; a bag is written into a new folder")
+    check_distinct(
+        {
+            "--out": [npz_path(out)],
+            "--video": [] if video is None else [video],
+            "--rerun": [] if rerun is None else [rerun],
+            "--rosbag": [] if rosbag is None else [rosbag],
+        }
+    )
     scene = scene_from(name, scene_file)
     episode = CrowdEpisode(scene)
     route = scene.robot.patrol or [s[:2] for s in scene.robot.starts]

@@ -63,7 +63,21 @@ def read_tracks(
     if format in ("atc", "thor", "rosbag") and frame_rate is not None:
         raise InputError(f"{p}: the {format} format's time is in seconds; drop the frame rate")
     if format == "obsmat":
-        return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
+        if p.is_dir() and not (p / "obsmat.txt").exists() and (p / "metadata.yaml").is_file():
+            raise file_error(
+                p,
+                None,
+                "a ROS 2 bag (it holds metadata.yaml), not an ETH/UCY folder; read it "
+                "with the rosbag format (--format rosbag)",
+            )
+        try:
+            return read_obsmat(p) if frame_rate is None else read_obsmat(p, frame_rate)
+        except InputError as exc:
+            if p.suffix.lower() != ".csv":
+                raise
+            # the default format is ETH/UCY's; a CSV file is most likely ATC's or THÖR's
+            hint = "for a CSV file give its format (--format atc or thor)"
+            raise InputError(f"{exc}; {hint}") from None
     if format == "rosbag":
         from crowdmap.datasets.rosbag import read_rosbag
 

@@ -48,7 +48,7 @@ from importlib import resources
 from itertools import pairwise
 from os import PathLike
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -317,19 +317,29 @@ def parse_scene(text: str, source: str) -> Scene:
     try:
         scene = Scene.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = _loc(err["loc"]) or "scene"
-        message = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            message = "unknown field"
-        elif err["type"] == "missing":
-            message = "missing field"
-        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise InputError(f"{source}: {where}: {message}{more}") from None
+        # a misspelt field is both unknown and, under its right name, missing: name the
+        # unknown one first, and the next problem beside it
+        errors = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
+        first = _problem(errors[0])
+        if len(errors) == 1:
+            raise InputError(f"{source}: {first}") from None
+        others = f"{len(errors) - 1} more" if len(errors) > 2 else "1 more"
+        raise InputError(f"{source}: {first} (and {others}: {_problem(errors[1])})") from None
     problem = check_geometry(scene)
     if problem:
         raise InputError(f"{source}: {problem}")
     return scene
+
+
+def _problem(err: Any) -> str:
+    """``where: what`` of one pydantic validation error."""
+    where = _loc(err["loc"]) or "scene"
+    message = str(err["msg"]).removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        message = "unknown field"
+    elif err["type"] == "missing":
+        message = "missing field"
+    return f"{where}: {message}"
 
 
 def _loc(loc: tuple[int | str, ...]) -> str:
