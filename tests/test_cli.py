@@ -283,3 +283,12 @@ def test_what_the_readme_commands_write_is_ignored_by_git():
         name = path if Path(path).suffix or path.endswith("/") else path + "/"
         ignored = subprocess.run(["git", "check-ignore", "-q", name], cwd=root, check=False)
         assert ignored.returncode == 0, f"{path} is written by a README command but not ignored"
+
+
+def test_reproduce_reads_its_recordings_before_the_sweep_starts(tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("not a recording\n")
+    res = crowdmap("reproduce", "--quick", "--out", tmp_path / "r", "--data", bad)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith(f"crowdmap: error: --data: {bad}:1: expected 8 columns")
+    assert not (tmp_path / "r").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from functools import partial
 from pathlib import Path
 from typing import Annotated, cast
@@ -319,7 +320,7 @@ def navigation_command(
             f"  {key:30s} {m['success_rate']:8.2f} {f'[{lo:.2f}, {hi:.2f}]':>13s} "
             f"{m['ca_actions_mean']:6.1f} ({m['ca_actions_std']:4.1f}) {m['collisions']:5d} "
             f"{m['timeouts']:5d} {m['stuck']:5d} {m['runs_with_stops']:5d} "
-            f"{m['time_to_goal_mean']:6.1f}"
+            f"{_seconds(m['time_to_goal_mean'])}"
         )
     typer.echo(f"{out}: " + ", ".join(p.name for p in figures) + ", flowmap.npz, result.json")
 
@@ -331,3 +332,9 @@ def register(app: typer.Typer) -> None:
     experiment_app.command("localization")(localization_command)
     experiment_app.command("navigation")(navigation_command)
     app.add_typer(experiment_app, name="experiment")
+
+
+def _seconds(value: object) -> str:
+    """A mean time, s, in 6 characters; ``-`` when there is none (no run succeeded)."""
+    t = float(cast("float", value))
+    return f"{t:6.1f}" if math.isfinite(t) else f"{'-':>6s}"

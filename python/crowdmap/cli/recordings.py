@@ -293,6 +293,11 @@ def map_command(
         when = start + (tracks.clock or 0.0) if half_life is not None else None
         mapper.partial_fit(obs, source=tracks.source, time=when)
         watch_recording(mapper, tracks, until)
+    if until is not None and mapper.n_observations_ == 0:
+        raise InputError(
+            f"--until {until:g}: no observation starts before it (time counts from each "
+            "recording's first frame)"
+        )
     flow_map = mapper.flow_map()
     written = flow_map.save(out)
     n_modes = flow_map.n_modes
@@ -520,8 +525,11 @@ def replay_localize_command(
     seed: SeedOpt = 0,
     as_json: JsonOpt = False,
 ) -> None:
-    """Localize a robot from the crowd alone: a virtual one walking a recorded pedestrian's
-    path, or a bag's own robot on its odometry and tracked people."""
+    """Localize a robot from the crowd alone: a recorded walker's path, or a bag's own robot.
+
+    A virtual robot walks a recorded pedestrian's path (--track), or a ROS 2 bag's robot is
+    localized on its odometry and tracked people.
+    """
     from crowdmap.experiments.replay import ReplayConfig, replay_bag, replay_localize
 
     bag = fmt.value == "rosbag"

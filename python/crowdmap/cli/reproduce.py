@@ -109,9 +109,16 @@ def reproduce_command(
     if navigation_maps is not None:
         config = replace(config, navigation_maps=navigation_maps)
     if data:
+        from crowdmap.datasets import read_tracks
+
         for p in data:
             if not p.exists():
                 raise InputError(f"--data: {p} does not exist")
+            # read once now (a second or less), so a bad file fails before the sweep starts
+            try:
+                read_tracks(p)
+            except InputError as exc:
+                raise InputError(f"--data: {exc}") from None
         config = replace(config, data=tuple(str(p.resolve()) for p in data))
     start = time.monotonic()
     store = run_sweep(
