@@ -80,17 +80,19 @@ fn score(grid: &FlowGrid, s: FlowScore, x: f64, y: f64, theta: f64) -> f64 {
 
 /// A sum of logarithms taken one `ln` per 16 factors (ln is the costliest step of the
 /// flow kernels): factors are multiplied, and the product is folded into the sum every
-/// 16th factor, or as soon as it leaves [`FOLD_BELOW`, `FOLD_ABOVE`], so that no product
-/// under- or overflows whatever the factors (each finite and positive). Within that range
-/// the sum is the same, to the bit, as with a fold every 16th factor only.
+/// 16th factor, or as soon as it leaves [`FOLD_BELOW`, `FOLD_ABOVE`]; a factor beyond
+/// those bounds is added by its own logarithm. The product then stays within them, and
+/// times a factor within them it cannot under- or overflow, whatever the factors (each
+/// positive). While every factor and product stays within the bounds, the sum is the
+/// same, to the bit, as with a fold every 16th factor only.
 struct LogProduct {
     log_sum: f64,
     product: f64,
     n: usize,
 }
 
-/// Bounds of the running product, far inside f64's range (about 1e-308 to 1e308), so that
-/// one more factor of up to 1e150 or down to 1e-150 cannot leave it.
+/// Bounds of the running product and of the factors multiplied into it: the product of two
+/// values within them stays inside f64's range (about 1e-308 to 1e308).
 const FOLD_BELOW: f64 = 1e-150;
 const FOLD_ABOVE: f64 = 1e150;
 
@@ -104,10 +106,13 @@ impl LogProduct {
     }
 
     fn push(&mut self, factor: f64) {
+        if !(FOLD_BELOW..=FOLD_ABOVE).contains(&factor) {
+            self.log_sum += factor.ln();
+            return;
+        }
         self.product *= factor;
         self.n += 1;
-        if self.n.is_multiple_of(16) || !(self.product >= FOLD_BELOW && self.product <= FOLD_ABOVE)
-        {
+        if self.n.is_multiple_of(16) || !(FOLD_BELOW..=FOLD_ABOVE).contains(&self.product) {
             self.log_sum += self.product.ln();
             self.product = 1.0;
         }
@@ -443,9 +448,12 @@ mod tests {
         let huge = mixture_log_likelihood(&grid, &poses, &[[0.0, 0.0, 1.0, 0.0]], &[800.0]);
         assert!((huge[0] - (0.9f64.ln() + 800.0)).abs() < 1e-9, "{huge:?}");
         let obs = [[0.0, 0.0, 1.0, 0.0]; 20];
-        let many = mixture_log_likelihood(&grid, &poses, &obs, &[100.0; 20]);
-        let one = (0.9 * 100f64.exp() + 0.1).ln();
-        assert!((many[0] - 20.0 * one).abs() < 1e-9, "{many:?}");
+        for c in [100.0, 690.0] {
+            // factors of e^100 overflow a product of 20; of e^690, finite, a product of two
+            let many = mixture_log_likelihood(&grid, &poses, &obs, &[c; 20]);
+            let one = 0.9f64.ln() + c;
+            assert!((many[0] - 20.0 * one).abs() < 1e-9 * c, "{c}: {many:?}");
+        }
     }
 
     #[test]
