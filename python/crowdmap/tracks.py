@@ -32,8 +32,9 @@ class Tracks:
         Where the tracks came from (a file path or a description), for error messages and
         map metadata.
     clock
-        The absolute time of ``t = 0``, Unix seconds, for a recording that states it (ATC
-        files, ROS bags); None for one timed from its own first frame (ETH/UCY, THÖR).
+        The absolute time of ``t = 0``, s, for a recording that states it (ATC files: Unix
+        time; ROS bags: the bag's clock, Unix time when recorded live); None for one timed
+        from its own first frame (ETH/UCY, THÖR).
         With it, several recordings share one time line (``clock + t``), as forgetting
         across them needs.
 
