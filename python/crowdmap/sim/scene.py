@@ -323,7 +323,7 @@ def parse_scene(text: str, source: str) -> Scene:
         first = _problem(errors[0])
         if len(errors) == 1:
             raise InputError(f"{source}: {first}") from None
-        others = f"{len(errors) - 1} more" if len(errors) > 2 else "1 more"
+        others = "1 more" if len(errors) == 2 else f"{len(errors) - 1} more, the first"
         raise InputError(f"{source}: {first} (and {others}: {_problem(errors[1])})") from None
     problem = check_geometry(scene)
     if problem:
