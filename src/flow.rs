@@ -310,19 +310,51 @@ pub fn group_count(obs: &[[f64; 4]], radius: f64, speed: f64) -> usize {
 mod tests {
     use super::*;
 
+    /// One cell of side `resolution` at `origin`, with directions `angles`.
+    fn one_cell<'a>(
+        origin: [f64; 2],
+        resolution: f64,
+        angles: &'a [f64],
+        scale: &'a [f64],
+    ) -> FlowGrid<'a> {
+        FlowGrid {
+            origin,
+            resolution,
+            rows: 1,
+            cols: 1,
+            k: angles.len(),
+            angles,
+            scale,
+        }
+    }
+
+    /// A row of 1 m cells from the origin, one per entry of `n_modes`, with eps 0.1 and
+    /// neutral never-watched cells.
+    fn mixture_row<'a>(
+        k: usize,
+        modes: &'a [f64],
+        n_modes: &'a [i64],
+        presence: &'a [f64],
+    ) -> MixtureGrid<'a> {
+        MixtureGrid {
+            origin: [0.0, 0.0],
+            resolution: 1.0,
+            rows: 1,
+            cols: n_modes.len(),
+            k,
+            modes,
+            n_modes,
+            presence,
+            eps: 0.1,
+            unwatched: 1.0,
+        }
+    }
+
     #[test]
     fn one_east_cell_scores_by_hand() {
         let angles = [0.0, f64::NAN];
         let scale = [1.0 / (PI * 0.5)];
-        let grid = FlowGrid {
-            origin: [0.0, 0.0],
-            resolution: 1.0,
-            rows: 1,
-            cols: 1,
-            k: 2,
-            angles: &angles,
-            scale: &scale,
-        };
+        let grid = one_cell([0.0, 0.0], 1.0, &angles, &scale);
         let s = FlowScore {
             floor: 0.2,
             empty: 0.0,
@@ -344,18 +376,7 @@ mod tests {
         modes[..MODE_WIDTH].copy_from_slice(&[1.0, 0.0, kappa, -0.3 - kappa, 1.0, 2.0]);
         let n_modes = [1, 0, 0];
         let presence = [0.9 * 2.0, 0.9 * 0.1, -1.0];
-        let grid = MixtureGrid {
-            origin: [0.0, 0.0],
-            resolution: 1.0,
-            rows: 1,
-            cols: 3,
-            k: 1,
-            modes: &modes,
-            n_modes: &n_modes,
-            presence: &presence,
-            eps: 0.1,
-            unwatched: 1.0,
-        };
+        let grid = mixture_row(1, &modes, &n_modes, &presence);
         let obs = [[0.0, 0.0, 1.5, 0.0]];
         let c = [0.7];
         let poses = [
@@ -378,15 +399,7 @@ mod tests {
         // floor 0: every movement off the grid scores the clamp exp(-50); 40 of them
         // multiplied would be 1e-869, below the smallest f64
         let (angles, scale) = ([0.0], [1.0 / PI]);
-        let grid = FlowGrid {
-            origin: [0.0, 0.0],
-            resolution: 1.0,
-            rows: 1,
-            cols: 1,
-            k: 1,
-            angles: &angles,
-            scale: &scale,
-        };
+        let grid = one_cell([0.0, 0.0], 1.0, &angles, &scale);
         let s = FlowScore {
             floor: 0.0,
             empty: 0.0,
@@ -399,15 +412,7 @@ mod tests {
     #[test]
     fn a_heading_many_turns_round_scores_as_its_wrapped_angle() {
         let (angles, scale) = ([0.0], [1.0 / PI]);
-        let grid = FlowGrid {
-            origin: [-10.0, -10.0],
-            resolution: 20.0,
-            rows: 1,
-            cols: 1,
-            k: 1,
-            angles: &angles,
-            scale: &scale,
-        };
+        let grid = one_cell([-10.0, -10.0], 20.0, &angles, &scale);
         let s = FlowScore {
             floor: 0.2,
             empty: 0.0,
@@ -427,23 +432,11 @@ mod tests {
 
     #[test]
     fn mixture_factors_beyond_f64_stay_finite() {
-        // one mode whose exponent is 800 for the movement (exp overflows), and 20 such
-        // movements (a product of ratios of e^100 would overflow too)
-        let mut modes = vec![0.0; MODE_WIDTH];
-        modes.copy_from_slice(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        // a flat mode (kappa 0, b 0), so each movement's exponent is its -log p_ref: 800
+        // overflows exp on its own; 20 movements of 100 or 690 overflow a product
+        let modes = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
         let (n_modes, presence) = ([1], [0.9]);
-        let grid = MixtureGrid {
-            origin: [0.0, 0.0],
-            resolution: 1.0,
-            rows: 1,
-            cols: 1,
-            k: 1,
-            modes: &modes,
-            n_modes: &n_modes,
-            presence: &presence,
-            eps: 0.1,
-            unwatched: 1.0,
-        };
+        let grid = mixture_row(1, &modes, &n_modes, &presence);
         let poses = [[0.5, 0.5, 0.0]];
         let huge = mixture_log_likelihood(&grid, &poses, &[[0.0, 0.0, 1.0, 0.0]], &[800.0]);
         assert!((huge[0] - (0.9f64.ln() + 800.0)).abs() < 1e-9, "{huge:?}");

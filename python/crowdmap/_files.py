@@ -68,7 +68,8 @@ def read_npz(
 
 
 def npz_path(path: Path) -> Path:
-    """`path` as numpy names the ``.npz`` it writes there (``.npz`` appended if missing)."""
+    """`path` with ``.npz`` appended if it has another suffix: the file our ``.npz`` writers
+    write for it (and the CLI checks before any work)."""
     p = Path(path)
     return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
 

@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import i0e, log_ndtr
 
-from crowdmap._files import atomic_write, read_npz
+from crowdmap._files import atomic_write, npz_path, read_npz
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError, file_error
 from crowdmap.grid import Grid
@@ -509,8 +509,7 @@ class FlowMap:
         p = Path(path)
         if p.is_dir():
             raise file_error(p, None, "is a folder; expected a file name for the flow map")
-        if p.suffix != ".npz":
-            p = p.with_name(p.name + ".npz")
+        p = npz_path(p)
         arrays: dict[str, ArrayLike] = {
             "format_version": np.int64(FORMAT_VERSION),
             "origin": np.asarray(self.grid.origin, dtype=np.float64),

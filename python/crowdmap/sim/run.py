@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crowdmap._files import atomic_write, read_npz
+from crowdmap._files import atomic_write, npz_path, read_npz
 from crowdmap.errors import InputError, file_error
 from crowdmap.sim.episode import EpisodeConfig, Observation, Truth
 from crowdmap.sim.scene import Scene
@@ -104,9 +104,7 @@ class RunRecorder:
 
     def save(self, path: str | PathLike[str]) -> Path:
         """Write the run file atomically; returns its path (``.npz`` appended if missing)."""
-        p = Path(path)
-        if p.suffix != ".npz":
-            p = p.with_name(p.name + ".npz")
+        p = npz_path(Path(path))
         peds = _stack(self._peds, 4)
         seen = _stack(self._seen, 3)
         arrays: dict[str, ArrayLike] = {
