@@ -7,9 +7,10 @@ Run from the repository root::
 The paper claims that as the crowd grows AMCL's error grows (people hide the walls) while
 CrowdLocalizer's stays flat or falls (more people, more flow to match), so that the two
 together serve every density. For each density the fountain's crowd is scaled to it
-(`Scene.with_density`, every group keeping its share), a 300 s mapping run at that density
-(seed 1000) builds the robot's flow map, and the localization experiment runs for seeds
-0..N-1 with all four localizers. Prints the MSE (m², mean ± standard error over seeds)
+(`Scene.with_density`, every group keeping its share), a mapping run at that density as
+long as Table 1's (`LocalizationConfig.mapping_duration`, 600 s; seed 1000) builds the
+robot's flow map, and the localization experiment runs for seeds 0..N-1 with all four
+localizers. Prints the MSE (m², mean ± standard error over seeds)
 per method and density, and writes ``error_vs_density.png`` and ``result.json``.
 """
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -30,6 +31,9 @@ from crowdmap.localization.particle_filter import Estimate
 from crowdmap.observations import robot_to_world_observations
 from crowdmap.sim.scene import parse_scene
 from crowdmap.sim.sensors import OdometryNoise
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 EMPTY = """
 name: empty-test
@@ -354,7 +358,7 @@ def test_plan_and_navigation_commands(tmp_path) -> None:
     summary = json.loads(res.stdout.strip().splitlines()[-1])
     assert set(summary) == {"ground-truth/astar-shortest", "ground-truth/crowdplanner"}
     assert summary["ground-truth/crowdplanner"]["success_rate"] == 1.0
-    for name in ("trajectories.png", "ca_actions.png", "result.json", "flowmap.npz"):
+    for name in ("trajectories.png", "success.png", "ca_actions.png", "result.json", "flowmap.npz"):
         assert (tmp_path / "nav" / name).exists()
     res = crowdmap(
         "plan",
@@ -459,12 +463,52 @@ def test_ca_plot_keeps_its_bars_readable_when_an_interval_is_huge() -> None:
         "crowd/astar-shortest": cell(30.0, 6.0, (0.0, 600.0)),
         "crowd/crowdplanner": cell(20.0, 4.0, (12.0, 28.0)),
     }
-    ax = plot_ca_actions({"fountain": summary}, "t").axes[0]
+    ax = plot_ca_actions({"corridor": summary}, "t").axes[0]
     low, high = ax.get_ylim()
     assert low == 0.0 and 36.0 <= high <= 60.0  # 1.5 x (30 + 6), far below 600
     assert "cut" in ax.get_ylabel()
     calm = {"crowd/crowdplanner": cell(20.0, 4.0, (12.0, 28.0))}
-    assert "cut" not in plot_ca_actions({"fountain": calm}, "t").axes[0].get_ylabel()
+    assert "cut" not in plot_ca_actions({"corridor": calm}, "t").axes[0].get_ylabel()
+    # in one of the paper's scenes the scale also holds the paper's mean (54.6 here)
+    ax = plot_ca_actions({"fountain": summary}, "t").axes[0]
+    paper = [line.get_ydata()[0] for line in ax.get_lines() if line.get_marker() == "D"]
+    assert paper == [pytest.approx(54.62), pytest.approx(40.38)]  # A* shortest, CrowdPlanner
+    assert ax.get_ylim()[1] > 54.62
+
+
+def test_success_plot_puts_each_cell_beside_the_paper() -> None:
+    """One panel per scene in the paper's order; each bar is the cell's success rate, with
+    the paper's rate as a diamond and the share by estimate as a circle, at their heights."""
+    from crowdmap.experiments.navigation import plot_success
+
+    def cell(rate: float, off_goal: int) -> dict[str, object]:
+        return {
+            "runs": 50,
+            "success_rate": rate,
+            "success_ci": (rate - 0.1, min(rate + 0.1, 1.0)),
+            "stopped_off_goal": off_goal,
+        }
+
+    summaries = {
+        "corridor": {"ground-truth/astar-shortest": cell(1.0, 0)},
+        "fountain": {"crowd/crowdplanner": cell(0.58, 17), "amcl/astar-shortest": cell(0.98, 0)},
+    }
+    fig = plot_success(summaries, "t")
+    axes = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in axes] == ["fountain", "corridor"]
+    fountain = axes[0]
+    assert sorted(round(p.get_height(), 2) for p in fountain.patches) == [0.58, 0.98]
+
+    def marks(ax: Axes, marker: str) -> list[float]:
+        return sorted(
+            round(float(line.get_ydata()[0]), 2)
+            for line in ax.get_lines()
+            if line.get_marker() == marker
+        )
+
+    assert marks(fountain, "D") == [0.92, 0.96]  # the paper's AMCL + A* and crowd + CP
+    assert marks(fountain, "o") == [0.92, 0.98]  # 0.58 + 17 / 50 off goal; 0.98 + 0
+    assert marks(axes[1], "D") == []  # not one of the paper's scenes
 
 
 def test_ca_intervals_of_few_runs_are_clipped_at_zero() -> None:

@@ -1018,10 +1018,64 @@ def plot_trajectories(scene: Scene, records: list[dict[str, Any]]) -> Figure:
     return fig
 
 
+def plot_success(summaries: dict[str, dict[str, dict[str, Any]]], title: str) -> Figure:
+    """Success-rate bars with their 95 % Wilson intervals, one panel per scene (the keys of
+    `summaries`, each holding `summarize` output), grouped by localizer and coloured by
+    planner. Where the scene is one of the paper's, its success rate (`PAPER_TABLE2`) is
+    drawn as a black diamond on the bar; an open circle marks the share of runs that ended
+    where the robot's own estimate put the goal ("by estimate": successes plus runs
+    stopped off goal)."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    # the paper's scenes in its order, then any other
+    scenes = [s for s in PAPER_TABLE2 if s in summaries]
+    scenes += [s for s in summaries if s not in PAPER_TABLE2]
+    fig = Figure(figsize=(4.2 * len(scenes) + 1.6, 4.2), layout="constrained")
+    axes = fig.subplots(1, len(scenes), sharey=True, squeeze=False)[0]
+    planners = list(PLANNER_COLOURS)
+    width = 0.8 / len(planners)
+    for ax, scene in zip(axes, scenes, strict=True):
+        summary = summaries[scene]
+        localizers = [n for n in NAV_LOCALIZERS if any(k.startswith(f"{n}/") for k in summary)]
+        localizers += sorted({k.split("/")[0] for k in summary} - set(localizers))
+        for i, loc in enumerate(localizers):
+            for j, planner in enumerate(planners):
+                s = summary.get(f"{loc}/{planner}")
+                if s is None:
+                    continue
+                x = i + (j - (len(planners) - 1) / 2) * width
+                rate = float(s["success_rate"])
+                lo, hi = s["success_ci"]
+                err = [[rate - lo], [hi - rate]]
+                ax.bar(x, rate, width, yerr=err, color=PLANNER_COLOURS[planner], capsize=2)
+                runs = int(s["runs"])
+                arrived = (rate * runs + int(s["stopped_off_goal"])) / runs
+                ax.plot(x, arrived, "o", mfc="none", mec="black", ms=5)
+                paper = PAPER_TABLE2.get(scene, {}).get(f"{loc}/{planner}")
+                if paper is not None:
+                    ax.plot(x, paper[0], "D", color="black", ms=5)
+        ax.set_xticks(range(len(localizers)), localizers)
+        ax.set_ylim(0.0, 1.08)
+        ax.set_title(scene)
+    axes[0].set_ylabel("success rate (95 % Wilson interval)")
+    handles = [Patch(color=PLANNER_COLOURS[p], label=p) for p in planners]
+    handles += [
+        Line2D([], [], ls="none", marker="D", color="black", ms=5, label="paper"),
+        Line2D([], [], ls="none", marker="o", mfc="none", mec="black", ms=5, label="by estimate"),
+    ]
+    fig.legend(handles=handles, fontsize=7, loc="outside right upper")
+    fig.suptitle(title)
+    return fig
+
+
 def plot_ca_actions(summaries: dict[str, dict[str, dict[str, Any]]], title: str) -> Figure:
     """#CA action bars with their 95 % intervals, one group per key of `summaries` (a
-    scene name, say) holding `summarize` output."""
+    scene name, say) holding `summarize` output; a black diamond marks the paper's mean
+    (`PAPER_TABLE2`) where the scene and combination are the paper's."""
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
     fig = Figure(
         figsize=(max(6.0, 0.6 * sum(map(len, summaries.values())) + 2), 4.5), layout="constrained"
@@ -1038,7 +1092,11 @@ def plot_ca_actions(summaries: dict[str, dict[str, dict[str, Any]]], title: str)
             err = [[m - lo], [hi - m]] if math.isfinite(lo) else None
             colour = PLANNER_COLOURS.get(key.split("/")[1], "grey")
             ax.bar(len(labels), m, yerr=err, color=colour, capsize=3)
+            paper = PAPER_TABLE2.get(group, {}).get(key)
             top = m + float(s.get("ca_actions_std", 0.0))
+            if paper is not None:
+                ax.plot(len(labels), paper[1], "D", color="black", ms=5)
+                top = max(top, paper[1])
             tops.append(top)
             highs.append(float(hi))
             labels.append(f"{group}\n{key}" if len(summaries) > 1 else key)
@@ -1053,6 +1111,9 @@ def plot_ca_actions(summaries: dict[str, dict[str, dict[str, Any]]], title: str)
     ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right", fontsize=7)
     note = " (intervals cut at the top)" if cut else ""
     ax.set_ylabel(f"#CA actions per run (mean, 95 % CI){note}")
+    if any(PAPER_TABLE2.get(g, {}).keys() & summary.keys() for g, summary in summaries.items()):
+        marker = Line2D([], [], ls="none", marker="D", color="black", ms=5, label="paper")
+        ax.legend(handles=[marker], fontsize=7, loc="upper right")
     ax.set_title(title)
     return fig
 
@@ -1063,10 +1124,12 @@ def save_figures(
     summary: dict[str, dict[str, Any]],
     out_dir: Path,
 ) -> list[Path]:
-    """`plot_trajectories` and `plot_ca_actions` of one scene, as PNG files in `out_dir`."""
+    """`plot_trajectories`, `plot_success` and `plot_ca_actions` of one scene, as PNG files
+    in `out_dir`."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / "trajectories.png", out_dir / "ca_actions.png"]
+    paths = [out_dir / "trajectories.png", out_dir / "success.png", out_dir / "ca_actions.png"]
     save_figure(plot_trajectories(scene, records), paths[0], dpi=110)
+    save_figure(plot_success({scene.name: summary}, "success"), paths[1], dpi=110)
     title = f"{scene.name}: collision-avoidance actions"
-    save_figure(plot_ca_actions({scene.name: summary}, title), paths[1], dpi=110)
+    save_figure(plot_ca_actions({scene.name: summary}, title), paths[2], dpi=110)
     return paths

@@ -23,6 +23,7 @@ from crowdmap.experiments.navigation import (
     CA_RELEASE,
     PAPER_TABLE2,
     plot_ca_actions,
+    plot_success,
     plot_trajectories,
     summarize,
 )
@@ -310,6 +311,9 @@ def _navigation(
         fig = plot_trajectories(load_scene(scene), records)
         save_figure(fig, figures / f"navigation_trajectories_{scene}.png", dpi=100)
     save_figure(
+        plot_success(out, "navigation success"), figures / "navigation_success.png", dpi=110
+    )
+    save_figure(
         plot_ca_actions(out, "collision-avoidance actions"), figures / "ca_actions.png", dpi=110
     )
     lines += _ca_table(
@@ -328,7 +332,8 @@ def _navigation(
         f"stays the headline.",
     )
     lines += _by_map_and_task(eps)
-    lines += ["", "![#CA actions](figures/ca_actions.png)", ""]
+    lines += ["", "![navigation success](figures/navigation_success.png)", ""]
+    lines += ["![#CA actions](figures/ca_actions.png)", ""]
     lines += [f"![{s} trajectories](figures/navigation_trajectories_{s}.png)" for s in scenes]
     return [*lines, ""], out
 

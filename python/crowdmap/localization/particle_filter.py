@@ -160,7 +160,9 @@ class ParticleFilter:
     kld
         (min, max) particle counts for KLD-sampling (Fox 2003, as AMCL): at each
         resampling the count adapts to how spread the particles are, between these bounds
-        (nav2: 500, 2000). None keeps `n_particles` fixed.
+        (nav2: 500, 2000). While every draw falls in one bin the bound is undefined (it
+        needs two bins) and the count stops at min, as in Fox's algorithm; AMCL's
+        ``pf_resample_limit`` draws max then. None keeps `n_particles` fixed.
     kld_err, kld_z
         KLD-sampling's error bound and z (nav2's pf_err 0.05 and pf_z 0.99; like AMCL,
         pf_z enters the bound directly as the normal quantile z). Bins are 0.5 m x 0.5 m
