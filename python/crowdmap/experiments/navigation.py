@@ -1025,6 +1025,7 @@ def plot_success(summaries: dict[str, dict[str, dict[str, Any]]], title: str) ->
     drawn as a black diamond on the bar; an open circle marks the share of runs that ended
     where the robot's own estimate put the goal ("by estimate": successes plus runs
     stopped off goal)."""
+    from matplotlib.artist import Artist
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -1060,7 +1061,7 @@ def plot_success(summaries: dict[str, dict[str, dict[str, Any]]], title: str) ->
         ax.set_ylim(0.0, 1.08)
         ax.set_title(scene)
     axes[0].set_ylabel("success rate (95 % Wilson interval)")
-    handles = [Patch(color=PLANNER_COLOURS[p], label=p) for p in planners]
+    handles: list[Artist] = [Patch(color=PLANNER_COLOURS[p], label=p) for p in planners]
     handles += [
         Line2D([], [], ls="none", marker="D", color="black", ms=5, label="paper"),
         Line2D([], [], ls="none", marker="o", mfc="none", mec="black", ms=5, label="by estimate"),
