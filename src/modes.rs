@@ -113,7 +113,8 @@ pub fn cell_modes(
     let mut count: Vec<i64> = Vec::with_capacity(max_k);
     count.extend(slots.iter().map(|&j| cl.counts[j]));
     if options.median {
-        let direction: Vec<f64> = points.iter().map(|&[x, y]| y.atan2(x)).collect();
+        // atan2 gives -pi for (-1, -0.0); the map's angles are in (-pi, pi]
+        let direction: Vec<f64> = points.iter().map(|&[x, y]| wrap(y.atan2(x))).collect();
         for (m, a) in angle.iter_mut().enumerate() {
             let own: Vec<f64> = (0..points.len())
                 .filter(|&i| labels[i] == m)

@@ -244,6 +244,28 @@ def test_effective_count_counts_separate_walkers():
     )
 
 
+@pytest.mark.parametrize("score", ["mixture", "calibrated", "paper"])
+def test_movements_over_a_longer_window_score_as_their_speed(score: str):
+    """l is metres walked over the tracker's window: with dt = 2 s, movements of 2.8 m
+    score as those of 1.4 m over 1 s (speeds against the map's m/s, and the slow
+    cut-off), and each counts dt / persistence of a walker's evidence."""
+    fm = corridor_map()
+    rng = np.random.default_rng(5)
+    obs = np.column_stack(
+        (rng.uniform(0, 8, (20, 2)), rng.uniform(0.05, 1.6, 20), rng.choice([0.0, np.pi], 20))
+    )
+    poses = np.column_stack((rng.uniform(0, 9, 50), rng.uniform(0, 6, 50), rng.normal(0, 1, 50)))
+    per_second = FlowMatchingModel(fm, score=score, persistence=4.0)
+    longer = obs.copy()
+    longer[:, 2] *= 2.0
+    over_two = FlowMatchingModel(fm, score=score, persistence=4.0, dt=2.0)
+    expected = per_second.log_likelihood(poses, obs)
+    if score == "mixture":
+        expected = 2.0 * expected  # 2 s of walking per movement: twice the evidence
+        assert over_two.effective_count(longer) == 2.0 * per_second.effective_count(obs)
+    np.testing.assert_allclose(over_two.log_likelihood(poses, longer), expected, rtol=1e-12)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [
@@ -258,6 +280,7 @@ def test_effective_count_counts_separate_walkers():
         ({"persistence": np.inf}, "persistence"),
         ({"unwatched": 0.5}, "unwatched"),
         ({"unwatched": -5.0}, "unwatched"),
+        ({"dt": 0.0}, "dt"),
     ],
 )
 def test_bad_parameters(kwargs, name: str):

@@ -334,8 +334,41 @@ def test_constructor_rejects_inconsistent_arrays():
         FlowMap(fm.grid, *parts[:4], fm.cell_count.T)
     with pytest.raises(InputError, match=r"^mode_angle:"):
         FlowMap(fm.grid, fm.mode_angle - 2 * np.pi, *parts[1:])
-    with pytest.raises(TypeError):
-        FlowMap(fm.grid, *parts, meta={"x": object()})
+    for meta in ({"x": object()}, {"x": np.int64(1)}, {1: "x", "a": 2}):  # save sorts keys
+        with pytest.raises(InputError, match=r"^meta: expected a JSON object"):
+            FlowMap(fm.grid, *parts, meta=meta)
+    present = ~np.isnan(fm.mode_angle)
+
+    def changed(name: str, value: float) -> list[np.ndarray]:
+        """The layers with `name` set to `value` at the first mode."""
+        layers = dict(zip(("angle", "speed", "weight", "count", "cell_count"), parts, strict=True))
+        out = layers[name].astype(np.float64)  # a copy, able to hold fractions
+        index = np.argwhere(present)[0]
+        out[tuple(index) if name != "cell_count" else tuple(index[:2])] = value
+        layers[name] = out
+        return list(layers.values())
+
+    for name, value, field in [
+        ("speed", -0.5, "mode_speed"),
+        ("speed", np.inf, "mode_speed"),
+        ("weight", -0.1, "mode_weight"),
+        ("weight", 5.0, "mode_weight"),  # a density that no longer integrates to 1
+        ("weight", np.nan, "mode_weight"),
+        ("count", -1.0, "mode_count"),
+        ("count", 2.9, "mode_count"),  # would be truncated to 2
+        ("cell_count", -3.0, "cell_count"),
+    ]:
+        with pytest.raises(InputError, match=rf"^{field}:"):
+            FlowMap(fm.grid, *changed(name, value))
+    # a cell whose weights sum past 1, each in [0, 1]
+    weight = np.where(present, 0.9, np.nan)
+    with pytest.raises(InputError, match=r"^mode_weight: .*sum"):
+        FlowMap(fm.grid, fm.mode_angle, fm.mode_speed, weight, *parts[3:])
+    # a mode without a speed (the baseline maps' directions) and whole float counts pass
+    speed = np.where(present, np.nan, np.nan)
+    FlowMap(
+        fm.grid, fm.mode_angle, speed, fm.mode_weight, fm.mode_count.astype(float), fm.cell_count
+    )
 
 
 def test_modes_at_off_grid_is_nan():

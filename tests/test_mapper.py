@@ -773,6 +773,18 @@ def test_median_mode_direction_is_the_members_circular_median():
         CrowdMapper(mode_direction="mode")
 
 
+@pytest.mark.parametrize("half_life", [None, 600.0])  # the one-pass and the numpy path
+def test_median_of_movements_due_west_is_pi_and_the_map_loads(tmp_path, half_life):
+    """Headings of -pi give velocities (-l, -0.0), whose atan2 is -pi: the median must
+    still be given in (-pi, pi], or FlowMap.load refuses the saved map."""
+    obs = np.column_stack((np.full((5, 2), 0.5), np.full(5, 1.0), np.full(5, -np.pi)))
+    mapper = CrowdMapper(mode_direction="median", half_life=half_life)
+    fm = mapper.fit(obs, time=np.zeros(5)).flow_map()
+    assert fm.mode_angle[0, 0, 0] == np.pi
+    fm.save(tmp_path / "west.npz")
+    assert FlowMap.load(tmp_path / "west.npz").mode_angle[0, 0, 0] == np.pi
+
+
 @pytest.mark.parametrize(("n", "cap"), [(50, 1000), (2000, 100)])  # quiet and busy cells
 def test_forgetting_weighs_an_observation_one_half_life_old_by_half(n: int, cap: int):
     shares = []

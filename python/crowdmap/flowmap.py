@@ -79,6 +79,8 @@ SPEED_STD_MIN = 0.05
 #: Map-wide speed distribution of a map without any mode (mean, std), m/s: a typical
 #: walking speed.
 FALLBACK_SPEED = (1.2, 0.5)
+#: How far above 1 a cell's mode weights may sum (rounding in files written elsewhere).
+_WEIGHT_SUM_TOL = 1e-6
 
 _ARRAYS_V1 = (
     "format_version",
@@ -303,15 +305,32 @@ class FlowMap:
         coverage = np.asarray(self.coverage, dtype=np.float64)
         if np.any(coverage < 0) or np.any(np.isinf(coverage)):
             raise InputError("coverage: expected seconds >= 0 (NaN for unknown)")
+        speed = np.asarray(self.mode_speed, dtype=np.float64)
+        if np.any(present & ((speed < 0) | np.isinf(speed))):
+            raise InputError("mode_speed: expected m/s >= 0 (NaN for a mode without one)")
+        weight = np.asarray(self.mode_weight, dtype=np.float64)
+        if not np.all((weight[present] >= 0) & (weight[present] <= 1)):
+            raise InputError("mode_weight: expected a weight in [0, 1] for every mode")
+        if np.any(np.sum(np.where(present, weight, 0.0), axis=-1) > 1 + _WEIGHT_SUM_TOL):
+            raise InputError("mode_weight: expected each cell's weights to sum to at most 1")
+        for name in ("mode_count", "cell_count"):
+            value = np.asarray(getattr(self, name))
+            if value.dtype.kind not in "iub" and np.any(value != np.floor(value)):
+                raise InputError(f"{name}: expected whole counts, got {value.dtype} fractions")
+            if np.any(value < 0):
+                raise InputError(f"{name}: expected counts >= 0")
         object.__setattr__(self, "mode_angle", angle)
-        object.__setattr__(self, "mode_speed", np.asarray(self.mode_speed, dtype=np.float64))
-        object.__setattr__(self, "mode_weight", np.asarray(self.mode_weight, dtype=np.float64))
+        object.__setattr__(self, "mode_speed", speed)
+        object.__setattr__(self, "mode_weight", weight)
         object.__setattr__(self, "mode_count", np.asarray(self.mode_count, dtype=np.int64))
         object.__setattr__(self, "cell_count", np.asarray(self.cell_count, dtype=np.int64))
         object.__setattr__(self, "mode_kappa", kappa)
         object.__setattr__(self, "mode_speed_std", speed_std)
         object.__setattr__(self, "coverage", coverage)
-        json.dumps(self.meta)  # fail now, not at save time
+        try:  # fail now, not at save time (which sorts the keys too)
+            json.dumps(self.meta, sort_keys=True)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"meta: expected a JSON object with string keys: {err}") from None
 
     @classmethod
     def _trusted(

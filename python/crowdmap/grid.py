@@ -103,7 +103,8 @@ class Grid:
         Parameters
         ----------
         xy
-            Points, shape (N, 2), metres.
+            Points, shape (N, 2) (or (..., 2), taken in C order, or one point (2,)),
+            metres. A non-finite point lies on no cell.
 
         Returns
         -------
@@ -111,10 +112,21 @@ class Grid:
             Cell indices (meaningful only where `inside`).
         inside : ndarray of bool, shape (N,)
             Whether the point lies on the grid.
+
+        Raises
+        ------
+        InputError
+            If the last axis of `xy` is not (x, y): poses (N, 3) are refused, not read
+            as 3N / 2 points.
         """
-        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        row, col = cell_indices(p, self.origin, self.resolution)
-        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        p = np.asarray(xy, dtype=np.float64)
+        if p.ndim == 0 or p.shape[-1] != 2:
+            if p.size:  # an empty array of any shape holds no point
+                raise InputError(f"xy: expected points (x, y), shape (N, 2), got {p.shape}")
+        p = p.reshape(-1, 2)
+        finite = np.all(np.isfinite(p), axis=1)
+        row, col = cell_indices(np.where(finite[:, None], p, 0.0), self.origin, self.resolution)
+        inside = finite & (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
         return np.where(inside, row, 0), np.where(inside, col, 0), inside
 
     def cell_centers(self) -> NDArray[np.float64]:

@@ -1,9 +1,9 @@
 """The flow-matching measurement model: how well observed crowd motion fits a pose.
 
-Each observed movement [x, y, l, theta] (robot frame; l is a speed, m/s, over the 1 s
-window) is moved into the world by a particle's pose (x_p, y_p, theta_p): start
-x_p + R(theta_p) (x, y), direction phi = theta + theta_p. Three scores, chosen by
-``score``:
+Each observed movement [x, y, l, theta] (robot frame; l metres walked over the tracker's
+window of ``dt`` seconds, so l / dt is the speed the map's m/s are compared with) is moved
+into the world by a particle's pose (x_p, y_p, theta_p): start x_p + R(theta_p) (x, y),
+direction phi = theta + theta_p. Three scores, chosen by ``score``:
 
 ``"mixture"`` (default): a likelihood ratio against a reference model. With start cell c,
 
@@ -52,7 +52,9 @@ x_p + R(theta_p) (x, y), direction phi = theta + theta_p. Three scores, chosen b
   movement once per 1 s window, but a walker keeps heading and speed for several seconds,
   so a T-second walk through the map is T movements and about T / ``persistence``
   independent pieces of evidence. n_eff = groups / ``persistence`` (`effective_count`,
-  particle-independent), and the summed log-ratios are multiplied by n_eff / M.
+  particle-independent), and the summed log-ratios are multiplied by n_eff / M. With a
+  window of ``dt`` seconds each movement covers dt seconds of walking: n_eff = groups x
+  min(1, dt / ``persistence``).
 
 ``"calibrated"``: each movement's direction against its start cell's nearest mode with the
 paper's q_hat = (pi - theta_m) / pi (`crowdmap.metrics`), scored s = q_hat / E[q_hat],
@@ -160,6 +162,11 @@ class FlowMatchingModel:
         ``"mixture"``: log-ratio of a movement off the map or in a never-watched cell, in
         [log(floor), 0]; 0 is neutral, -1 (default) keeps particles on the map (see the
         module docstring).
+    dt
+        Seconds of the tracker's window over which each observed movement's l was walked
+        (the ``dt`` of `crowdmap.observations.LocalObservations`; default 1): l / dt is
+        compared with the map's speeds (m/s) and `min_speed`, and each movement counts
+        min(1, dt / `persistence`) of a walker's evidence.
     """
 
     def __init__(
@@ -176,6 +183,7 @@ class FlowMatchingModel:
         persistence: float = 4.0,
         min_speed: float | None = None,
         unwatched: float = -1.0,
+        dt: float = 1.0,
     ) -> None:
         if score not in SCORES:
             raise InputError(f"score: expected one of {', '.join(SCORES)}, got {score!r}")
@@ -191,6 +199,8 @@ class FlowMatchingModel:
                 raise InputError(f"{name}: expected a number >= 0, got {value!r}")
         if not (np.isfinite(persistence) and persistence >= 1):
             raise InputError(f"persistence: expected a time >= 1 s, got {persistence!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"dt: expected the movements' window in seconds > 0, got {dt!r}")
         if not (np.isfinite(presence_prior) and presence_prior > 0):
             raise InputError(f"presence_prior: expected a number > 0, got {presence_prior!r}")
         if min_speed is None:
@@ -208,6 +218,7 @@ class FlowMatchingModel:
         self.group_radius = float(group_radius)
         self.group_speed = float(group_speed)
         self.persistence = float(persistence)
+        self.dt = float(dt)
         self.min_speed = float(min_speed)
         if score == "mixture" and not np.log(self.floor) <= unwatched <= 0.0:
             raise InputError(
@@ -312,16 +323,29 @@ class FlowMatchingModel:
         Returns
         -------
         float
-            In [1, M] / persistence (0 for M = 0); M / persistence when `group_radius`
-            or `group_speed` is 0.
+            In [1, M] x min(1, dt / persistence) (0 for M = 0); M x min(1, dt /
+            persistence) when `group_radius` or `group_speed` is 0.
         """
-        obs = as_array(observations, "observations", ncols=4)
+        return self._effective(self._speeds(as_array(observations, "observations", ncols=4)))
+
+    def _effective(self, obs: NDArray[np.float64]) -> float:
+        """`effective_count` of movements whose column l is already a speed (`_speeds`)."""
         m = obs.shape[0]
+        # movements per independent piece of a walker's evidence (persistence with dt = 1)
+        per = max(1.0, self.persistence / self.dt)
         if m <= 1 or self.group_radius == 0 or self.group_speed == 0:
-            return float(m / self.persistence)
+            return float(m / per)
         # single-linkage groups by union-find in the Rust core (numpy took 0.1 ms for 30)
         groups = _core.flow_group_count(obs, self.group_radius, self.group_speed)
-        return float(groups) / self.persistence
+        return float(groups) / per
+
+    def _speeds(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """`obs` (M, 4) with column l turned into a speed, l / `dt` (m/s)."""
+        if self.dt == 1.0:
+            return obs
+        out = obs.copy()
+        out[:, 2] /= self.dt
+        return out
 
     def _neg_log_ref(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         """-log p_ref per observation, NaN for movements scored by presence only (the
@@ -354,6 +378,7 @@ class FlowMatchingModel:
             return np.zeros(p.shape[0])
         if np.any(obs[:, 2] < 0):
             raise InputError("observations: column l (distance walked) must be >= 0")
+        obs = self._speeds(obs)
         grid = self.flow_map.grid
         if self.score == "mixture":
             # One pass over particles x observations x modes in the Rust core, without a
@@ -370,7 +395,7 @@ class FlowMatchingModel:
                 self.floor,
                 self.unwatched,
             )
-            scaled: NDArray[np.float64] = total * (self.effective_count(obs) / obs.shape[0])
+            scaled: NDArray[np.float64] = total * (self._effective(obs) / obs.shape[0])
             return scaled
         # One pass over particles x observations x modes in the Rust core: the numpy
         # version needed (P, M, K) temporaries and took 2.7 ms for 500 x 30 (the target is
