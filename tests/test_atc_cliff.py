@@ -182,6 +182,8 @@ def test_a_crowdmap_map_written_as_cliff_reads_back_with_its_modes(tmp_path: Pat
     assert np.allclose(back.center % 1.0, 0.0)  # centred on integers, CLiFF's grid
     assert np.all(np.abs(back.mean[:, 1]) < 0.2) and np.allclose(back.mean[:, 0], 1.2, atol=0.1)
     assert not (tmp_path / "out.csv.part").exists()
+    with pytest.raises(InputError, match=r"is a folder"):
+        write_cliff(fm, tmp_path)
     # both densities agree on where the mass is: east scores far above west
     xy = np.array([[1.0, 1.0], [1.0, 1.0]])
     for dens in (

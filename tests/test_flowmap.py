@@ -134,6 +134,26 @@ def test_save_creates_parent_folders(tmp_path: Path):
     assert path.is_file()
 
 
+def test_load_reads_the_file_save_wrote_for_a_name_and_names_a_folder(tmp_path: Path):
+    fm = make_map()
+    assert fm.save(tmp_path / "zara01") == tmp_path / "zara01.npz"
+    back = FlowMap.load(tmp_path / "zara01")
+    np.testing.assert_array_equal(back.mode_angle, fm.mode_angle)
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(InputError, match=r"folder: is a folder \(expected a crowdmap flow map"):
+        FlowMap.load(tmp_path / "folder")
+    with pytest.raises(InputError, match=r"none: no such file"):
+        FlowMap.load(tmp_path / "none")
+
+
+def test_maps_compare_by_identity():
+    """Two maps are equal only if they are the same object (their arrays have no single
+    truth value), and a map can be a dict key."""
+    fm = make_map()
+    assert fm == fm and fm != make_map()
+    assert {fm: 1}[fm] == 1
+
+
 def test_atomic_write_leaves_no_temp_files(tmp_path: Path):
     fm = make_map()
     fm.save(tmp_path / "map.npz")
@@ -369,6 +389,15 @@ def test_constructor_rejects_inconsistent_arrays():
     FlowMap(
         fm.grid, fm.mode_angle, speed, fm.mode_weight, fm.mode_count.astype(float), fm.cell_count
     )
+
+
+def test_modes_at_refuses_poses_and_puts_nan_points_off_the_map():
+    fm = make_map()
+    with pytest.raises(InputError, match=r"^xy: expected points \(x, y\), shape \(N, 2\)"):
+        fm.modes_at(np.zeros((2, 3)))  # particle poses, not points
+    angle, _ = fm.modes_at([[np.nan, 0.0], [0.25, 3.5]])
+    assert np.all(np.isnan(angle[0])) and np.array_equal(angle[1], fm.mode_angle[2, 3])
+    assert fm.modes_at(np.zeros((0, 2)))[0].shape == (0, fm.max_modes)
 
 
 def test_modes_at_off_grid_is_nan():

@@ -164,6 +164,16 @@ def test_a_long_stop_keeps_the_newest_movements_and_counts_the_others():
     assert len(recorder.calls) == 1 and len(recorder.calls[0]) == 5
 
 
+def test_a_movement_with_negative_length_is_refused_at_the_step_that_brings_it():
+    recorder = Recorder()
+    loc = ParticleLocalizer(np.zeros(3), FilterConfig(n_particles=10), flow=recorder)  # type: ignore[arg-type]
+    loc.step(np.zeros(3), movements=[[1.0, 0.0, 1.0, 0.0]])
+    with pytest.raises(InputError, match=r"^movements: column l"):
+        loc.step([0.01, 0.0, 0.0], movements=[[0.0, 0.0, -1.0, 0.0]])
+    loc.step([0.3, 0.0, 0.0])  # the good movement was kept, and the odometry not moved
+    assert len(recorder.calls) == 1 and len(recorder.calls[0]) == 1
+
+
 def test_the_flow_term_steers_a_wide_cloud_fully_and_a_tight_one_hardly():
     fusion = Fusion()
     wide = np.diag([0.5, 0.5, 0.1])

@@ -645,6 +645,8 @@ def test_partial_fit_in_chunks_equals_batch(obs, params, cuts, peek):
         ({"dt": -1.0}, "dt"),
         ({"seed": -1}, "seed"),
         ({"seed": 1.5}, "seed"),
+        ({"resolution": "a"}, "resolution"),
+        ({"dt": None}, "dt"),
     ],
 )
 def test_bad_parameters_are_named(kwargs, name):
@@ -681,6 +683,17 @@ def test_bad_observations_are_named(bad):
     with pytest.raises(InputError, match=r"^observations:"):
         m.fit(bad)
     assert m.n_observations_ == 0
+
+
+@pytest.mark.parametrize("half_life", [None, 600.0])
+def test_times_of_the_wrong_length_are_named(half_life):
+    obs = cell_obs(5, 0.0)
+    m = CrowdMapper(half_life=half_life)
+    with pytest.raises(InputError, match=r"^time: expected one time per observation"):
+        m.partial_fit(obs, time=np.arange(3.0))
+    assert m.n_observations_ == 0
+    m.partial_fit(obs, time=7.0)  # one time for all
+    assert m.n_observations_ == 5
 
 
 # ---------------------------------------------------------------- the elbow rules

@@ -151,6 +151,10 @@ def test_held_out_score_gamma_and_errors():
         flow_match(FM, OBS, gamma=-0.5)
     with pytest.raises(InputError, match=r"^gamma:"):
         flow_match(FM, OBS, gamma=math.inf)
+    with pytest.raises(InputError, match=r"^min_speed:"):
+        held_out_score(FM, OBS, min_speed=NAN)  # would have left nothing out
+    with pytest.raises(InputError, match=r"^dt:"):
+        held_out_score(FM, OBS, dt=0.0)
 
 
 def test_held_out_score_of_an_empty_map():

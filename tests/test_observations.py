@@ -165,6 +165,8 @@ def test_empty_tracks_give_empty_observations():
         ({"stride": 0.0}, "stride"),
         ({"stride": -0.5}, "stride"),
         ({"stride": float("inf")}, "stride"),
+        ({"until": float("nan")}, "until"),
+        ({"start": float("nan")}, "start"),
     ],
 )
 def test_observations_bad_arguments(kwargs, name):

@@ -298,6 +298,38 @@ def test_ros_map_round_trip(tmp_path) -> None:
     (tmp_path / "bad.yaml").write_text("image: m.pgm\nresolution: 0.5\n")
     with pytest.raises(InputError, match=r"bad.yaml: missing field 'origin'"):
         read_ros_map(tmp_path / "bad.yaml")
+    with pytest.raises(InputError, match=r"none.yaml: cannot read it"):
+        read_ros_map(tmp_path / "none.yaml")
+
+
+def test_costmap_default_inflation_fits_a_coarse_grid() -> None:
+    """The default blocking radius is 0.3 m, or half the cell where that is more, so a
+    static layer on the mapper's default 1 m grid needs no inflation argument."""
+    grid = Grid((0.0, 0.0), 1.0, (4, 6))
+    occupied = np.zeros(grid.shape, dtype=bool)
+    occupied[:, 3] = True  # a wall one cell thick
+    cm = Costmap.build(grid, (grid, occupied))
+    assert cm.blocked[:, 3].all() and not cm.blocked[:, :3].any()
+    with pytest.raises(InputError, match=r"^inflation: expected at least half"):
+        Costmap.build(grid, (grid, occupied), inflation=0.3)
+
+
+def test_planners_take_a_pose_and_refuse_other_shapes() -> None:
+    """A localizer's estimate (x, y, theta) plans as its (x, y); anything else is refused
+    with one line naming the argument."""
+    cm = Costmap.build(Grid((0.0, 0.0), 0.5, (10, 10)))
+    for name in ("astar-shortest", "crowdplanner"):
+        planner = make_planner(name, cm)
+        a = planner.plan((0.5, 0.5, 1.0), (4.0, 4.0))
+        b = make_planner(name, cm).plan((0.5, 0.5), (4.0, 4.0))
+        np.testing.assert_array_equal(a.xy, b.xy)
+        for bad in ((1.0,), (1.0, 2.0, 3.0, 4.0), (np.nan, 1.0)):
+            with pytest.raises(InputError, match=r"^start: expected a finite point"):
+                planner.plan(bad, (4.0, 4.0))
+    planner = make_planner("crowdplanner", cm)
+    planner.plan((0.5, 0.5), (4.0, 4.0))
+    with pytest.raises(InputError, match=r"^pose: expected a finite point"):
+        planner.update((1.0,))
 
 
 def test_carrot_follower() -> None:

@@ -36,10 +36,13 @@ def test_every_layer_is_on_the_timeline(tmp_path: Path):
                 particles=pose + rng.normal(0, 0.2, (50, 3)),
                 path=np.array([[10.0, 10.0], [20.0, 20.0]]),
             )
+        log.step(0.4, np.zeros((0, 2)), pose)  # nobody around
+        log.step(0.5, [], pose)
     rows = summary(tmp_path / "r.rrd")
-    for entity in ("/world/people", "/world/robot/true", "/world/robot/estimate",
+    assert rows["/world/people"] == 6 and rows["/world/robot/true"] == 6
+    for entity in ("/world/robot/estimate",
                    "/world/robot/particles", "/world/robot/path"):  # fmt: skip
-        assert rows[entity] == 4, entity
+        assert rows[entity] == 4, entity  # the last two steps logged none of these
     assert rows["/world/walls"] == 1 and rows["/world/obstacles"] == 1 and rows["/world/flow"] == 1
 
 

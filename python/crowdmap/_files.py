@@ -39,6 +39,8 @@ def read_npz(
         corrupted or non-npz file, a missing array or another ``format_version``.
     """
     by_version = dict(names) if isinstance(names, Mapping) else {version: names}
+    if p.is_dir():
+        raise file_error(p, None, f"is a folder (expected a {what})")
     if not p.is_file():
         raise file_error(p, None, f"no such file (expected a {what})")
     try:
@@ -72,6 +74,13 @@ def npz_path(path: Path) -> Path:
     write for it (and the CLI checks before any work)."""
     p = Path(path)
     return p if p.suffix == ".npz" else p.with_name(p.name + ".npz")
+
+
+def saved_npz(path: Path) -> Path:
+    """The file a loader should read for `path`: `path` itself, or the ``.npz`` our writers
+    write for it (`npz_path`) when `path` does not exist but that file does."""
+    p = Path(path)
+    return npz_path(p) if not p.exists() and npz_path(p).is_file() else p
 
 
 def check_distinct(outputs: dict[str, list[Path]]) -> None:

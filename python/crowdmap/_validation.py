@@ -35,7 +35,10 @@ def as_array(value: ArrayLike, name: str, ncols: int | None = None) -> NDArray[n
 
 def positive(value: float, name: str) -> float:
     """Return `value` as a float if it is finite and > 0, else raise `InputError`."""
-    v = float(value)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a positive number, got {value!r}") from None
     if not np.isfinite(v) or v <= 0:
         raise InputError(f"{name}: expected a positive number, got {value!r}")
     return v

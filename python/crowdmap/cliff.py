@@ -297,6 +297,8 @@ def write_cliff(flow_map: FlowMap, path: str | PathLike[str]) -> Path:
     modes are left out. The file is written to a temporary name and renamed, so a failure
     leaves no partial file. Returns the path."""
     out = Path(path)
+    if out.is_dir():
+        raise InputError(f"{out}: is a folder (expected a CLiFF-map CSV file to write)")
     present = ~np.isnan(flow_map.mode_angle) & np.isfinite(flow_map.mode_speed)
     r, c, k = np.nonzero(present)
     if r.size == 0:

@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import i0e, log_ndtr
 
-from crowdmap._files import atomic_write, npz_path, read_npz
+from crowdmap._files import atomic_write, npz_path, read_npz, saved_npz
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError, file_error
 from crowdmap.grid import Grid
@@ -234,7 +234,7 @@ def _filled(values: NDArray[np.float64] | None) -> NDArray[np.float64]:
 _PGM_FREE, _PGM_UNKNOWN = 254, 205
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # maps compare by identity: arrays have no one truth value
 class FlowMap:
     """A crowd-flow map. See the module docstring for the meaning of each array.
 
@@ -553,6 +553,8 @@ class FlowMap:
 
         Format-1 maps get the defaults of the module docstring (spreads from
         `DEFAULT_DIRECTION_STD` and `DEFAULT_SPEED_STD`, coverage unknown). Never unpickles.
+        A `path` that does not exist but whose ``.npz`` does is read as that file, the one
+        `save` writes for it.
 
         Raises
         ------
@@ -560,7 +562,7 @@ class FlowMap:
             Naming the file, for a missing, truncated, corrupted or non-npz file, another
             format version, a missing array or inconsistent shapes.
         """
-        p = Path(path)
+        p = saved_npz(Path(path))
         try:
             data = read_npz(p, {1: _ARRAYS_V1, 2: _ARRAYS}, FORMAT_VERSION, "crowdmap flow map")
             grid = Grid(tuple(data["origin"]), float(data["resolution"]), tuple(data["shape"]))

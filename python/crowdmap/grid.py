@@ -70,7 +70,13 @@ class Grid:
             raise InputError(f"origin: expected (x, y), got shape {origin.shape}")
         object.__setattr__(self, "origin", (float(origin[0]), float(origin[1])))
         object.__setattr__(self, "resolution", positive(self.resolution, "resolution"))
-        rows, cols = (int(v) for v in self.shape)
+        try:
+            rows, cols = (int(v) for v in self.shape)
+            whole = all(float(v) == n for v, n in zip(self.shape, (rows, cols), strict=True))
+        except (TypeError, ValueError):
+            whole = False
+        if not whole:  # int() would take (2.7, 3.2) for (2, 3)
+            raise InputError(f"shape: expected whole (rows, cols), got {self.shape!r}")
         if rows < 1 or cols < 1:
             raise InputError(f"shape: expected (rows, cols) >= 1, got {tuple(self.shape)}")
         object.__setattr__(self, "shape", (rows, cols))

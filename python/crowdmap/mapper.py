@@ -313,7 +313,14 @@ class CrowdMapper:
                 raise InputError("time: a mapper with half_life needs the observations' times")
             when = np.full(obs.shape[0], np.nan)
         else:
-            when = np.broadcast_to(as_array(time, "time"), (obs.shape[0],)).astype(np.float64)
+            t = as_array(time, "time")
+            if t.size != 1 and t.shape != (obs.shape[0],):
+                raise InputError(
+                    f"time: expected one time per observation, shape ({obs.shape[0]},), "
+                    f"or one for all, got shape {t.shape}"
+                )
+            when = np.broadcast_to(t.reshape(-1) if t.size == 1 else t, (obs.shape[0],))
+            when = when.astype(np.float64)
         if when.size and self.half_life is not None and np.nanmax(when) > self.time_:
             self.time_ = float(np.nanmax(when))
             self._store.mark_all_dirty()  # every sample aged: re-thin at clustering

@@ -21,7 +21,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crowdmap._validation import as_array
+from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.flowmap import FlowMap
 from crowdmap.geometry import angle_difference
@@ -169,6 +169,9 @@ def held_out_score(
         If there are no observations to score.
     """
     obs = as_array(observations, "observations", ncols=4)
+    dt = positive(dt, "dt")
+    if not (np.isfinite(min_speed) and min_speed >= 0):
+        raise InputError(f"min_speed: expected a speed >= 0 m/s, got {min_speed!r}")
     slow = obs[:, 2] / dt < min_speed
     obs = obs[~slow]
     q_hat, q, n = flow_match(flow_map, obs, gamma)

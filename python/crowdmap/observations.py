@@ -91,6 +91,9 @@ def observations_from_tracks(
     stride = dt if stride is None else positive(stride, "stride")
     lo = -np.inf if start is None else float(start)
     hi = np.inf if until is None else float(until)
+    for name, value in (("start", lo), ("until", hi)):
+        if np.isnan(value):
+            raise InputError(f"{name}: expected a time in seconds, got NaN")
     out, starts = [], []
     for _, t, xy in tracks.split():
         if t[-1] - t[0] < dt - _TIME_EPS:

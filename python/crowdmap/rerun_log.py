@@ -129,7 +129,8 @@ class RerunLog:
         rec = self._rec
         base = "world" if run is None else f"world/runs/{run}"
         rec.set_time(TIMELINE, duration=float(time))
-        rec.log(f"{base}/people", rr.Points2D(np.asarray(people)[:, :2], radii=0.25))
+        crowd = np.asarray(people, dtype=np.float64).reshape(-1, 2)  # (0, 2): nobody around
+        rec.log(f"{base}/people", rr.Points2D(crowd, radii=0.25))
         self._pose(f"{base}/robot/true", robot_pose, [220, 40, 40])
         if estimate is not None:
             self._pose(f"{base}/robot/estimate", estimate, [40, 90, 220])

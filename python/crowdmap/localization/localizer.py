@@ -291,10 +291,13 @@ class ParticleLocalizer:
         people: ArrayLike | None = None,
     ) -> Estimate:
         """Take one sensor cycle (see `Localizer.step`)."""
+        increment = _pose(odometry, "odometry")
+        seen = None if movements is None else as_array(movements, "movements", ncols=4)
+        if seen is not None and np.any(seen[:, 2] < 0):  # before the buffer holds them
+            raise InputError("movements: column l (distance walked) must be >= 0")
         before = self._odom
-        self._odom = _apply_increment(before, _pose(odometry, "odometry"))
-        if movements is not None:
-            seen = as_array(movements, "movements", ncols=4)
+        self._odom = _apply_increment(before, increment)
+        if seen is not None:
             if seen.size and self.flow is not None:  # kept only for a model that scores them
                 placed = robot_to_world_observations(seen, self._odom)
                 kept = np.concatenate((self._buffer, placed))

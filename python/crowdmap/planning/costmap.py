@@ -66,6 +66,9 @@ OFFSETS = np.array(
     [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], dtype=np.int64
 )
 
+#: `Costmap.build`'s blocking radius by default, m: a 0.2 m robot and a 0.1 m margin.
+DEFAULT_INFLATION = 0.3
+
 
 #: The A* / D* Lite heuristics: c_min x octile distance (admissible), or the paper's
 #: plain octile distance.
@@ -244,7 +247,7 @@ class Costmap:
         grid: Grid,
         occupancy: tuple[Grid, NDArray[np.bool_]] | None = None,
         flow_map: FlowMap | None = None,
-        inflation: float = 0.3,
+        inflation: float | None = None,
         params: CostParams | None = None,
         sensing_range: float | None = None,
     ) -> Costmap:
@@ -264,6 +267,8 @@ class Costmap:
         inflation
             Blocking radius around occupied cells, m (the robot radius plus a margin;
             at least half the grid resolution, so that no move crosses a thin wall).
+            None: 0.3 m (a 0.2 m robot and 0.1 m to spare), or half the cell on a grid
+            coarser than 0.6 m.
         params
             Cost weights.
         sensing_range
@@ -273,6 +278,8 @@ class Costmap:
         """
         params = params or CostParams()
         half = grid.resolution / 2
+        if inflation is None:
+            inflation = max(DEFAULT_INFLATION, half)
         if occupancy is not None and not (np.isfinite(inflation) and inflation >= half):
             raise InputError(
                 f"inflation: expected at least half the {grid.resolution:g} m cell ({half:g} m) "

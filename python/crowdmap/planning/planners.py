@@ -100,7 +100,8 @@ class GridPlanner(ABC):
 
     @abstractmethod
     def plan(self, start: ArrayLike, goal: ArrayLike) -> Plan:
-        """Plan from world point `start` to world point `goal` (m)."""
+        """Plan from world point `start` to world point `goal` (m); each may be a pose
+        (x, y, theta), whose heading is ignored."""
 
     def update(self, pose: ArrayLike, live: LiveFlow | None = None) -> Plan | None:
         """Called at the replanning rate with the robot's pose (x, y[, theta]), world
@@ -114,7 +115,10 @@ class GridPlanner(ABC):
         """The cell of world point `xy` and the point the path should start or end at:
         `xy` itself, or with ``snap=True`` the nearest point on the map, or the centre of
         the nearest free cell when its own is blocked."""
-        p = np.asarray(xy, dtype=np.float64).reshape(2)
+        p = np.asarray(xy, dtype=np.float64).ravel()
+        if p.shape not in ((2,), (3,)) or not np.all(np.isfinite(p)):
+            raise InputError(f"{name}: expected a finite point (x, y) or pose (x, y, theta)")
+        p = p[:2]  # a pose's heading does not matter to the path
         on_map = p
         if self.snap:
             # Off the map (a lost robot, say): start from the nearest cell on it.
@@ -231,9 +235,7 @@ class CrowdPlanner(GridPlanner):
         if self._search is None or self._costs is None or self._current is None:
             raise InputError("update: call plan(start, goal) first")
         notes: list[str] = []
-        s, start_xy = self._resolve(
-            np.asarray(pose, dtype=np.float64).reshape(-1)[:2], "start", notes
-        )
+        s, start_xy = self._resolve(pose, "pose", notes)
         self._search.move_start(s)
         costs = self.costmap.move_costs(flow=True, live=live)
         changed = np.argwhere(np.any(costs != self._costs, axis=2))

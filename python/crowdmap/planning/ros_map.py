@@ -42,6 +42,8 @@ def read_ros_map(
         meta = yaml.safe_load(p.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise file_error(p, None, f"not valid YAML ({exc})".replace("\n", " ")) from None
+    except OSError as exc:
+        raise file_error(p, None, f"cannot read it ({exc.strerror or exc})") from None
     if not isinstance(meta, dict):
         raise file_error(p, None, "expected a mapping with image, resolution and origin")
     for key in ("image", "resolution", "origin"):

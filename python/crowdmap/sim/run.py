@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crowdmap._files import atomic_write, npz_path, read_npz
+from crowdmap._files import atomic_write, npz_path, read_npz, saved_npz
 from crowdmap.errors import InputError, file_error
 from crowdmap.sim.episode import EpisodeConfig, Observation, Truth
 from crowdmap.sim.scene import Scene
@@ -158,7 +158,7 @@ class RunFile:
         InputError
             Naming the file, for a missing, truncated or foreign file or another version.
         """
-        p = Path(path)
+        p = saved_npz(Path(path))
         data = read_npz(p, _ARRAYS, FORMAT_VERSION, "crowdmap run")
         try:
             scene = Scene.model_validate_json(str(data["scene"]))
