@@ -19,7 +19,10 @@ map-wide speed distribution (a normal truncated at 0 with the components' pooled
 `write_cliff` writes a crowdmap `FlowMap` in this format: each mode becomes a component
 with its speed and direction, a covariance diag(speed_std², 1 / kappa) (the von Mises
 spread as the normal's variance, the usual large-kappa approximation) and the cell's
-observation count as motion_ratio.
+observation count as motion_ratio. Directions, weights and so q̂ and q survive the round
+trip exactly; the density does not: a wrapped normal falls off faster than the von Mises in
+its tails, so a movement far from every mode scores much lower when read back (the README
+gives the held-out NLL of a map before and after the round trip).
 """
 
 from __future__ import annotations
