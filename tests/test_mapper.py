@@ -647,6 +647,11 @@ def test_partial_fit_in_chunks_equals_batch(obs, params, cuts, peek):
         ({"seed": 1.5}, "seed"),
         ({"resolution": "a"}, "resolution"),
         ({"dt": None}, "dt"),
+        ({"min_speed": "a"}, "min_speed"),
+        ({"min_speed": None}, "min_speed"),
+        ({"min_wss_drop": "x"}, "min_wss_drop"),
+        ({"half_life": "soon"}, "half_life"),
+        ({"extent": (0, 0, 1)}, "extent"),
     ],
 )
 def test_bad_parameters_are_named(kwargs, name):

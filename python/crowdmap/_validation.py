@@ -33,6 +33,14 @@ def as_array(value: ArrayLike, name: str, ncols: int | None = None) -> NDArray[n
     return arr
 
 
+def number(value: float, name: str) -> float:
+    """Return `value` as a float (NaN and infinities included), else raise `InputError`."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {value!r}") from None
+
+
 def positive(value: float, name: str) -> float:
     """Return `value` as a float if it is finite and > 0, else raise `InputError`."""
     try:

@@ -84,7 +84,12 @@ class Grid:
     @classmethod
     def from_extent(cls, extent: tuple[float, float, float, float], resolution: float) -> Grid:
         """The grid of `resolution` whose cells cover `extent` = (x_min, y_min, x_max, y_max)."""
-        x_min, y_min, x_max, y_max = (float(v) for v in extent)
+        try:
+            x_min, y_min, x_max, y_max = (float(v) for v in extent)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"extent: expected four numbers (x_min, y_min, x_max, y_max), got {extent!r}"
+            ) from None
         if not (x_max > x_min and y_max > y_min):
             raise InputError(
                 f"extent: expected (x_min, y_min, x_max, y_max) with max > min, got {extent}"

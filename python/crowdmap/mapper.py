@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from crowdmap import _core
-from crowdmap._validation import as_array, positive
+from crowdmap._validation import as_array, number, positive
 from crowdmap.errors import InputError
 from crowdmap.flowmap import (
     DEFAULT_KAPPA,
@@ -217,14 +217,14 @@ class CrowdMapper:
             )
         self.selection = selection
         self.wss_threshold = positive(wss_threshold, "wss_threshold")
-        if not 0.0 <= float(min_wss_drop) < 1.0:
+        if not 0.0 <= number(min_wss_drop, "min_wss_drop") < 1.0:
             raise InputError(f"min_wss_drop: expected a fraction in [0, 1), got {min_wss_drop!r}")
         self.min_wss_drop = float(min_wss_drop)
         if directions not in DIRECTIONS:
             raise InputError(f"directions: expected 'continuous' or '8', got {directions!r}")
         self.directions = directions
         self.min_observations = _int_at_least(min_observations, 1, "min_observations")
-        if not (np.isfinite(min_speed) and min_speed >= 0):
+        if not (np.isfinite(number(min_speed, "min_speed")) and min_speed >= 0):
             raise InputError(f"min_speed: expected a speed >= 0 m/s, got {min_speed!r}")
         self.min_speed = float(min_speed)
         self.max_samples_per_cell = _int_at_least(
@@ -246,7 +246,9 @@ class CrowdMapper:
                 f"borrow_neighbours: expected True or False, got {borrow_neighbours!r}"
             )
         self.borrow_neighbours = bool(borrow_neighbours)
-        if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
+        if half_life is not None and not (
+            np.isfinite(number(half_life, "half_life")) and half_life > 0
+        ):
             raise InputError(f"half_life: expected a time > 0 s or None, got {half_life!r}")
         self.half_life = None if half_life is None else float(half_life)
         self.seed = _int_at_least(seed, 0, "seed")
