@@ -3,6 +3,8 @@
 Run from the repository root::
 
     python benchmarks/controller_comparison.py [--runs 12] [--seed 100] [--workers 2]
+    python benchmarks/controller_comparison.py --horizons 1.5 2.5 5 --runs 32 \
+        --planners astar-shortest astar-social crowdplanner
 
 Each variant drives the same tasks through the same crowds (run i: task i mod the
 scene's tasks, crowd seed ``seed + i``) with the true pose and the shortest-path A*
@@ -14,6 +16,12 @@ and variant the success rate, collisions with people and with geometry, timeouts
 runs, runs whose behaviour drove the robot to a non-finite pose ("controller failed") and
 the mean #CA actions, and writes ``result.json``. The crowd seeds default to 100 onwards,
 not the 0-49 that Table 2 reports.
+
+``--horizons`` compares the default robot (ORCA with the drive's limits) at each of these
+ORCA time horizons instead of the behaviours, and ``--planners`` drives every planner
+named (the flow planners on a navigation map of mapping seed ``seed + 1000``); the last
+lines then total each variant's goals, collisions with people and stuck runs over every
+scene and planner.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from crowdmap.experiments.navigation import NavigationConfig, mapping_stage, run_navigation
 from crowdmap.flowmap import FlowMap
+from crowdmap.planning.planners import PLANNERS
 from crowdmap.sim.episode import EpisodeConfig
 from crowdmap.sim.navground_adapter import ROBOT_BEHAVIORS, EngineConfig, RobotControl
 from crowdmap.sim.scene import load_scene
@@ -66,14 +75,16 @@ def _init(flow_maps: dict[str, FlowMap]) -> None:
     _FLOW_MAPS.update(flow_maps)
 
 
-def _one(job: tuple[str, str, int, int, RobotControl]) -> tuple[str, str, dict[str, object]]:
-    scene_name, variant, task, seed, control = job
+def _one(
+    job: tuple[str, str, str, int, int, RobotControl],
+) -> tuple[str, str, dict[str, object]]:
+    scene_name, variant, planner, task, seed, control = job
     cfg = NavigationConfig(episode=EpisodeConfig(engine=EngineConfig(robot=control)))
     run = run_navigation(
         load_scene(scene_name),
         _FLOW_MAPS[scene_name],
         "ground-truth",
-        "astar-shortest",
+        planner,
         task,
         seed,
         cfg,
@@ -92,10 +103,22 @@ def main() -> None:
     parser.add_argument(
         "--only", nargs="+", default=None, help="run only the variants whose name contains one"
     )
+    parser.add_argument(
+        "--horizons", nargs="+", type=float, default=None, help="compare these ORCA horizons, s"
+    )
+    parser.add_argument(
+        "--planners", nargs="+", default=["astar-shortest"], choices=PLANNERS, metavar="PLANNER"
+    )
     args = parser.parse_args()
+    if args.horizons is not None:
+        candidates = {
+            f"orca (limits), horizon {h:g} s": replace(LIMITED, horizon=h) for h in args.horizons
+        }
+    else:
+        candidates = variants()
     chosen = {
         k: v
-        for k, v in variants().items()
+        for k, v in candidates.items()
         if args.only is None or any(part in k for part in args.only)
     }
     # the costmap's flow layer, from a mapping run of a seed other than Table 2's
@@ -104,17 +127,25 @@ def main() -> None:
     for name in args.scenes:
         tasks = len(load_scene(name).robot.tasks)
         for variant, control in chosen.items():
-            jobs += [(name, variant, i % tasks, args.seed + i, control) for i in range(args.runs)]
+            for planner in args.planners:
+                key = variant if len(args.planners) == 1 else f"{variant} / {planner}"
+                jobs += [
+                    (name, key, planner, i % tasks, args.seed + i, control)
+                    for i in range(args.runs)
+                ]
     results: dict[str, dict[str, list[dict[str, object]]]] = {}
     with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(flow_maps,)) as pool:
         for scene_name, variant, record in pool.map(_one, jobs):
             results.setdefault(scene_name, {}).setdefault(variant, []).append(record)
-    print(f"{'scene':11s} {'variant':34s} success  people  geometry  timeout  stuck  failed  #CA")
+    width = max(len(k) for by in results.values() for k in by)
+    print(
+        f"{'scene':11s} {'variant':{width}s} success  people  geometry  timeout  stuck  failed  #CA"
+    )
     for scene_name, by_variant in results.items():
         for variant, rows in by_variant.items():
             reasons = [str(r["reason"]) for r in rows]
             print(
-                f"{scene_name:11s} {variant:34s} "
+                f"{scene_name:11s} {variant:{width}s} "
                 f"{np.mean([bool(r['success']) for r in rows]):7.2f}  "
                 f"{reasons.count('collision-pedestrian'):6d}  "
                 f"{sum(x in ('collision-wall', 'collision-obstacle') for x in reasons):8d}  "
@@ -122,6 +153,21 @@ def main() -> None:
                 f"{reasons.count('controller failed'):6d}  "
                 f"{np.mean([float(r['ca_actions']) for r in rows]):5.1f}",
                 flush=True,
+            )
+    if len(args.planners) > 1 or len(args.scenes) > 1:
+        print(f"\n{'variant, every scene and planner':{width}s} goals  people  stuck")
+        for variant in chosen:
+            rows = [
+                r
+                for by_variant in results.values()
+                for key, records in by_variant.items()
+                if key == variant or key.startswith(f"{variant} / ")
+                for r in records
+            ]
+            reasons = [str(r["reason"]) for r in rows]
+            print(
+                f"{variant:{width}s} {sum(bool(r['success']) for r in rows):3d}/{len(rows):<3d} "
+                f"{reasons.count('collision-pedestrian'):6d}  {reasons.count('stuck'):5d}"
             )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "result.json").write_text(json.dumps(results, indent=1))

@@ -113,8 +113,15 @@ pub fn cell_modes(
     let mut count: Vec<i64> = Vec::with_capacity(max_k);
     count.extend(slots.iter().map(|&j| cl.counts[j]));
     if options.median {
-        // atan2 gives -pi for (-1, -0.0); the map's angles are in (-pi, pi]
-        let direction: Vec<f64> = points.iter().map(|&[x, y]| wrap(y.atan2(x))).collect();
+        // atan2 gives -pi for (-1, -0.0); the map's angles are in (-pi, pi] (only that
+        // one value moves: `wrap` would change others in their last bit)
+        let direction: Vec<f64> = points
+            .iter()
+            .map(|&[x, y]| match y.atan2(x) {
+                a if a == -PI => PI,
+                a => a,
+            })
+            .collect();
         for (m, a) in angle.iter_mut().enumerate() {
             let own: Vec<f64> = (0..points.len())
                 .filter(|&i| labels[i] == m)
