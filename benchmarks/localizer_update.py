@@ -16,6 +16,7 @@ particles x 30 observations under 0.2 ms (``"mixture"``: 0.5 ms); 100,000 under 
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -86,4 +87,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help only
     main()

@@ -7,9 +7,9 @@ Run from the repository root::
     python benchmarks/map_seed_spread.py --planners astar-social,crowdplanner \
         --localizability-penalty 0 1 3
 
-Table 2 builds each scene's navigation map from one mapping run (seed 1000), so its
-CrowdLocalizer rows, and their Wilson intervals, which count only the crowd seeds, hold
-for that map alone. Here each scene's navigation map is built from several mapping seeds
+Table 2 drives each scene's runs on three navigation maps (mapping seeds 1000, 1001 and
+1002, `ReproduceConfig.navigation_maps`), and its Wilson intervals count only the runs, not
+the maps they share. Here each scene's navigation map is built from several mapping seeds
 (by default 1100, 1200 and 1300, not the reported 1000), and CrowdLocalizer drives the
 same navigation runs (crowd seeds 100 to 111 by default, not the reported 0-49; run i
 takes task i % tasks, as in the experiment) with each map. Printed per scene and planner:

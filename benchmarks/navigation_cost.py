@@ -5,8 +5,10 @@ Run from the repository root on an otherwise idle machine::
     python benchmarks/navigation_cost.py [--runs 1]
 
 For every scene, localizer and planner of the navigation experiment, runs `--runs`
-episodes (task i, crowd seed i) with the default `NavigationConfig`, after one 300 s
-mapping run per scene (seed 1000, as `crowdmap reproduce`). Prints per scene and localizer
+episodes (task i, crowd seed i) with the default `NavigationConfig`, on the navigation map
+of mapping seed 1000 (`mapping_stage`: the loops and durations of
+`NavigationConfig.mapping_planners` and ``mapping_duration``, as `crowdmap reproduce`).
+Prints per scene and localizer
 the simulated seconds, the wall time, the share of it spent in navground's world update
 (`Engine.physics_seconds`) and the simulation speed; then the overall share. That share of
 a sweep's CPU time is a floor no change outside navground can go below.

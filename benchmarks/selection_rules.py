@@ -27,8 +27,8 @@ independent draws), and the three cells that favour the histogram most.
 
 from __future__ import annotations
 
+import argparse
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -173,4 +173,12 @@ def main(root: Path) -> None:
 
 if __name__ == "__main__":
     here = Path(__file__).resolve().parents[1]
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else here.parent / "shared" / "data")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "data_root",
+        nargs="?",
+        type=Path,
+        default=here.parent / "shared" / "data",
+        help="folder holding eth_ucy/ and atc/ (default: ../shared/data)",
+    )
+    main(parser.parse_args().data_root)
