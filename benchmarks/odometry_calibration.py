@@ -53,6 +53,7 @@ def true_patrol(scene_name: str, seed: int, cache: Path) -> NDArray[np.float64]:
         _, truth = episode.step(patrol.command(truth.robot_pose))
         poses.append(truth.robot_pose)
     out = np.asarray(poses)
+    path.parent.mkdir(parents=True, exist_ok=True)
     np.save(path, out)
     return out
 

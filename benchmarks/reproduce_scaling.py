@@ -4,9 +4,9 @@ Run from the repository root on an otherwise idle machine::
 
     python benchmarks/reproduce_scaling.py [--skip-ray]
 
-Runs the same sweep (2 scenes: a 60 s mapping run each, 4 localization seeds of 30 s,
-8 navigation runs with ground-truth localization and the three planners; 34 episodes)
-three times into fresh folders: local backend with 1 worker, with 2 workers, and a local
+Runs the same sweep (2 scenes, each with a 60 s patrol map, three navigation maps of 60 s
+per loop, 4 localization seeds of 30 s and 4 navigation runs with ground-truth localization
+for each of the three planners: 40 episodes) three times into fresh folders: local backend with 1 worker, with 2 workers, and a local
 Ray instance with 2 CPUs. Prints wall time, episodes per minute and the parallel
 efficiency against one worker (speed-up / workers), and checks that the three results
 files hold identical records. Target: 2 workers at least 1.8x one worker.
