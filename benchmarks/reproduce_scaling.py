@@ -6,10 +6,11 @@ Run from the repository root on an otherwise idle machine::
 
 Runs the same sweep (2 scenes, each with a 60 s patrol map, three navigation maps of 60 s
 per loop, 4 localization seeds of 30 s and 4 navigation runs with ground-truth localization
-for each of the three planners: 40 episodes) three times into fresh folders: local backend with 1 worker, with 2 workers, and a local
-Ray instance with 2 CPUs. Prints wall time, episodes per minute and the parallel
-efficiency against one worker (speed-up / workers), and checks that the three results
-files hold identical records. Target: 2 workers at least 1.8x one worker.
+for each of the three planners: 40 episodes) three times into fresh folders: local backend
+with 1 worker, with 2 workers, and a local Ray instance with 2 CPUs. Prints wall time,
+episodes per minute and the parallel efficiency against one worker (speed-up / workers),
+and checks that the three results files hold identical records. Target: 2 workers at least
+1.8x one worker.
 """
 
 from __future__ import annotations

@@ -146,6 +146,24 @@ def test_load_reads_the_file_save_wrote_for_a_name_and_names_a_folder(tmp_path: 
         FlowMap.load(tmp_path / "none")
 
 
+def test_functions_taking_a_map_name_a_path_given_instead(tmp_path: Path):
+    from crowdmap.localization.flow_model import FlowMatchingModel
+    from crowdmap.metrics import held_out_score
+    from crowdmap.planning import Costmap
+    from crowdmap.plotting import plot_flow_map
+
+    path = str(make_map().save(tmp_path / "m.npz"))
+    calls = [
+        lambda: held_out_score(path, np.zeros((1, 4))),  # type: ignore[arg-type]
+        lambda: FlowMatchingModel(path),  # type: ignore[arg-type]
+        lambda: Costmap.build(Grid((0, 0), 1, (2, 2)), flow_map=path),  # type: ignore[arg-type]
+        lambda: plot_flow_map(path),  # type: ignore[arg-type]
+    ]
+    for call in calls:
+        with pytest.raises(InputError, match=r"^flow_map: expected a FlowMap, got str \(FlowMap"):
+            call()
+
+
 def test_maps_compare_by_identity():
     """Two maps are equal only if they are the same object (their arrays have no single
     truth value), and a map can be a dict key."""

@@ -174,6 +174,11 @@ def test_observations_bad_arguments(kwargs, name):
         observations_from_tracks(tracks_of(walker()), **kwargs)
 
 
+def test_observations_need_tracks_not_an_array():
+    with pytest.raises(InputError, match=r"^tracks: expected Tracks .* got ndarray"):
+        observations_from_tracks(np.zeros((5, 4)))  # type: ignore[call-overload]
+
+
 # ---------------------------------------------------------------- local_view
 
 POSE = (1.0, 2.0, np.pi / 2)  # robot at (1, 2) facing north

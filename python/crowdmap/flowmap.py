@@ -234,6 +234,15 @@ def _filled(values: NDArray[np.float64] | None) -> NDArray[np.float64]:
 _PGM_FREE, _PGM_UNKNOWN = 254, 205
 
 
+def require_flow_map(value: object, name: str = "flow_map") -> FlowMap:
+    """`value` if it is a `FlowMap`, else an `InputError` naming `name` (a path, say,
+    which `FlowMap.load` reads)."""
+    if not isinstance(value, FlowMap):
+        hint = " (FlowMap.load reads a file)" if isinstance(value, str | PathLike) else ""
+        raise InputError(f"{name}: expected a FlowMap, got {type(value).__name__}{hint}")
+    return value
+
+
 @dataclass(frozen=True, eq=False)  # maps compare by identity: arrays have no one truth value
 class FlowMap:
     """A crowd-flow map. See the module docstring for the meaning of each array.

@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
-from crowdmap.flowmap import FlowMap
+from crowdmap.flowmap import FlowMap, require_flow_map
 from crowdmap.geometry import angle_difference
 
 
@@ -168,6 +168,7 @@ def held_out_score(
     InputError
         If there are no observations to score.
     """
+    require_flow_map(flow_map)
     obs = as_array(observations, "observations", ncols=4)
     dt = positive(dt, "dt")
     if not (np.isfinite(min_speed) and min_speed >= 0):

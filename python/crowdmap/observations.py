@@ -87,6 +87,11 @@ def observations_from_tracks(
     ndarray, shape (N,)
         With `return_time`: each window's start, s (the times of `tracks`).
     """
+    if not isinstance(tracks, Tracks):
+        raise InputError(
+            f"tracks: expected Tracks (crowdmap.datasets.read_tracks gives them), got "
+            f"{type(tracks).__name__}"
+        )
     dt = positive(dt, "dt")
     stride = dt if stride is None else positive(stride, "stride")
     lo = -np.inf if start is None else float(start)

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from crowdmap._files import check_writable
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError, file_error
-from crowdmap.flowmap import FlowMap
+from crowdmap.flowmap import FlowMap, require_flow_map
 from crowdmap.grid import Grid
 
 # Longest arrow, as a fraction of the cell side (arrows start at the cell centre).
@@ -146,6 +146,7 @@ def plot_flow_map(
     title
         Figure title; defaults to the map's size and mode count.
     """
+    require_flow_map(flow_map)
     if arrow_length not in ("weight", "speed"):
         raise InputError(f"arrow_length: expected 'weight' or 'speed', got {arrow_length!r}")
     if (background is None) != (homography is None):

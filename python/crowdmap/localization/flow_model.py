@@ -88,7 +88,7 @@ from scipy.special import i0e, log_ndtr
 from crowdmap import _core
 from crowdmap._validation import as_array
 from crowdmap.errors import InputError
-from crowdmap.flowmap import FlowMap, _filled
+from crowdmap.flowmap import FlowMap, _filled, require_flow_map
 
 SCORES = ("mixture", "calibrated", "paper")
 #: ``floor`` when none is given: eps of the mixture score, the uniform weight of the others.
@@ -185,6 +185,7 @@ class FlowMatchingModel:
         unwatched: float = -1.0,
         dt: float = 1.0,
     ) -> None:
+        require_flow_map(flow_map)
         if score not in SCORES:
             raise InputError(f"score: expected one of {', '.join(SCORES)}, got {score!r}")
         floor = DEFAULT_FLOOR[score] if floor is None else floor

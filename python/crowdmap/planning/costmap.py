@@ -58,7 +58,7 @@ from scipy import ndimage
 from crowdmap._config import NonNegative, NonNegativeOrInf, Positive, PositiveShare, settings
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
-from crowdmap.flowmap import FlowMap
+from crowdmap.flowmap import FlowMap, require_flow_map
 from crowdmap.grid import Grid
 
 #: (row, col) offsets of the 8 moves, in the Rust core's direction order.
@@ -277,6 +277,8 @@ class Costmap:
             the crowd. None builds none.
         """
         params = params or CostParams()
+        if flow_map is not None:
+            require_flow_map(flow_map)
         half = grid.resolution / 2
         if inflation is None:
             inflation = max(DEFAULT_INFLATION, half)
