@@ -334,3 +334,5 @@ def test_trajectory_errors_by_hand():
     assert e["share_above_1m"] == 0.25
     with pytest.raises(InputError, match="estimate, truth"):
         trajectory_errors(estimate[:2], truth)
+    with pytest.raises(InputError, match="estimate, truth: expected at least one pose"):
+        trajectory_errors(np.zeros((0, 3)), np.zeros((0, 3)))

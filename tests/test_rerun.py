@@ -46,6 +46,15 @@ def test_every_layer_is_on_the_timeline(tmp_path: Path):
     assert rows["/world/walls"] == 1 and rows["/world/obstacles"] == 1 and rows["/world/flow"] == 1
 
 
+def test_a_recording_needs_an_rrd_name_and_summary_names_a_missing_file(tmp_path: Path):
+    from crowdmap import InputError
+
+    with pytest.raises(InputError, match=r"expected a \.rrd file name"):
+        RerunLog(tmp_path / "r.txt", load_scene("canteen"))
+    with pytest.raises(InputError, match=r"none\.rrd: no such file"):
+        summary(tmp_path / "none.rrd")
+
+
 def test_simulate_writes_a_recording(tmp_path: Path):
     res = crowdmap("simulate", "canteen", "--duration", "2", "--out", tmp_path / "run.npz",
                    "--rerun", tmp_path / "run.rrd")  # fmt: skip

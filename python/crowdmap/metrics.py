@@ -293,6 +293,8 @@ def trajectory_errors(estimate: ArrayLike, truth: ArrayLike) -> dict[str, float]
         (share of steps with a position error above 1 m).
     """
     d = position_errors(estimate, truth)
+    if d.size == 0:
+        raise InputError("estimate, truth: expected at least one pose (x, y, theta) each")
     heading = angle_difference(np.asarray(estimate)[:, 2], np.asarray(truth)[:, 2])
     return {
         "mse": float(np.mean(d**2)),

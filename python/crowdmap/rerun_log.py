@@ -70,7 +70,7 @@ class RerunLog:
         rr = require("rerun", "rerun")
 
         self._rr = rr
-        self.path = Path(path)
+        self.path = check_recording_path(Path(path), "path")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # written beside under another name, renamed when closed: a run that fails or is
         # interrupted leaves no half-written recording (see `abort`)
@@ -214,8 +214,11 @@ def summary(path: str | PathLike[str]) -> dict[str, int]:
     """Rows per entity path of an ``.rrd`` file, read back with rerun's own reader."""
     from rerun.chunk import RrdReader
 
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: no such file (expected a rerun recording, .rrd)")
     out: dict[str, int] = {}
-    for chunk in RrdReader(Path(path)).stream():
+    for chunk in RrdReader(p).stream():
         entity = str(chunk.entity_path)
         out[entity] = out.get(entity, 0) + int(chunk.num_rows)
     return out
