@@ -91,12 +91,33 @@ def test_a_scene_file_by_path(tmp_path):
         ),
         (
             lambda r: r["pedestrians"][0]["route"]["loop"].__setitem__(0, [2, 0.1]),
-            "crosses walls[0]",
+            "pedestrians[0].route.loop[0]: point [2.0, 0.1] is inside walls[0]",
+        ),
+        (  # both ends clear of the wall, the leg through it
+            lambda r: r["walls"].append([[5, 1], [5, 3]]),
+            "pedestrians[0].route: the leg [2.0, 2.0] -> [18.0, 2.0] crosses walls[1]",
+        ),
+        (  # robot places on a wall, not only in obstacles
+            lambda r: r["robot"]["tasks"][0].update(goal=[17, 0.1]),
+            "robot.tasks[0].goal: [17.0, 0.1] is within 0.2 m of walls[0]",
+        ),
+        (lambda r: r["robot"].update(starts=[[3, 0.1, 0]]), "robot.starts[0]: [3.0, 0.1, 0.0] is"),
+        (
+            lambda r: r["robot"].update(starts=[[3, 5, float("nan")]]),
+            "robot.starts[0][2]: Input should be a finite number",
+        ),
+        (  # not numbers: refused when loaded, not in the simulation
+            lambda r: r["pedestrians"][0]["route"].update(width=float("inf")),
+            "pedestrians[0].route.width: Input should be a finite number",
+        ),
+        (  # a flow route's problem, not the loop route's unknown fields
+            lambda r: r["pedestrians"][1]["route"]["sources"][0].update(size=[-2, 5]),
+            "pedestrians[1].route.sources[0].size[0]: Input should be greater than 0",
         ),
         (lambda r: r["robot"].update(starts=[[10, 5, 0]]), "robot.starts[0]"),
         (
             lambda r: r["robot"]["tasks"][0].update(goal=[11, 5]),
-            "robot.tasks[0].goal: [11.0, 5.0] is outside the bounds or inside 'box'",
+            "robot.tasks[0].goal: [11.0, 5.0] is within 0.2 m of obstacle 'box'",
         ),
         (lambda r: r["robot"]["tasks"][0].update(goal=[30, 5]), "robot.tasks[0].goal"),
         (lambda r: r["pedestrians"][0].update(count=3000), "lower the density"),

@@ -43,6 +43,7 @@ Errors name the file and the field, for example
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import cached_property
 from importlib import resources
 from itertools import pairwise
@@ -53,7 +54,15 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import yaml
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    model_validator,
+)
 from shapely import LineString, Point, Polygon, box
 from shapely.ops import unary_union
 
@@ -68,7 +77,8 @@ Positive = Annotated[float, Field(gt=0)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # NaN and infinities are refused in every number: a scene is a physical place
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Circle(_Model):
@@ -113,6 +123,13 @@ class Region(_Model):
     def shape(self) -> Polygon:
         (cx, cy), (w, h) = self.center, self.size
         return box(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
+
+
+def _route_kind(value: Any) -> str:
+    """The tag of a pedestrian group's route: ``"loop"`` if it has a loop, else ``"flow"``."""
+    if isinstance(value, dict):
+        return "loop" if "loop" in value else "flow"
+    return "loop" if isinstance(value, LoopRoute) else "flow"
 
 
 class LoopRoute(_Model):
@@ -162,7 +179,12 @@ class PedestrianGroup(_Model):
     radius: Positive = 0.25
     speed: Speed = Speed()
     behavior: Literal["orca", "social_force", "hrvo"] = "orca"
-    route: LoopRoute | FlowRoute
+    # a route with a loop is a LoopRoute, any other a FlowRoute: pydantic then reports the
+    # problems of that kind alone, not the other kind's unknown fields
+    route: Annotated[
+        Annotated[LoopRoute, Tag("loop")] | Annotated[FlowRoute, Tag("flow")],
+        Discriminator(_route_kind),
+    ]
 
     @model_validator(mode="after")
     def _count_or_density(self) -> PedestrianGroup:
@@ -344,11 +366,11 @@ def _problem(err: Any) -> str:
 
 def _loc(loc: tuple[int | str, ...]) -> str:
     out = ""
-    for part in loc:
+    for i, part in enumerate(loc):
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("LoopRoute", "FlowRoute"):
-            continue  # pydantic's union branch names are not fields
+        elif i and loc[i - 1] == "route" and part in ("loop", "flow"):
+            continue  # the route's tag (`_route_kind`), not a field
         else:
             out += f".{part}" if out else str(part)
     return out
@@ -362,9 +384,23 @@ def check_geometry(scene: Scene) -> str | None:
         return not outer.covers(Point(p))
 
     def blocked(p: XY, clearance: float) -> str | None:
+        """What `p` is within `clearance` of: "obstacle 'name'" or "walls[k]"."""
         for o in scene.obstacles:
             if o.shape.distance(Point(p)) < clearance:
-                return o.name
+                return f"obstacle {o.name!r}"
+        for k, wall in enumerate(scene.walls):
+            if LineString(wall).distance(Point(p)) < clearance:
+                return f"walls[{k}]"
+        return None
+
+    def misplaced(where: str, p: Sequence[float], clearance: float) -> str | None:
+        """`where`'s problem if `p` is off the bounds or too close to an obstacle or wall."""
+        xy = (p[0], p[1])
+        if outside(xy):
+            return f"{where}: {list(p)} is outside the bounds"
+        hit = blocked(xy, clearance)
+        if hit:
+            return f"{where}: {list(p)} is within {clearance} m of {hit}"
         return None
 
     for i, wall in enumerate(scene.walls):
@@ -404,7 +440,7 @@ def check_geometry(scene: Scene) -> str | None:
                 return f"{where}: point {list(p)} is outside the bounds"
             hit = blocked(p, r)
             if hit:
-                return f"{where}: point {list(p)} is inside obstacle {hit!r} (with radius {r} m)"
+                return f"{where}: point {list(p)} is inside {hit} (with radius {r} m)"
         for a, b in legs:
             leg = LineString([a, b])
             for k, wall in enumerate(scene.walls):
@@ -417,19 +453,15 @@ def check_geometry(scene: Scene) -> str | None:
                         f"{o.name!r}"
                     )
     rb = scene.robot
-    for j, pose in enumerate(rb.starts):
-        hit = blocked(pose[:2], rb.radius)
-        if outside(pose[:2]) or hit:
-            return f"robot.starts[{j}]: {list(pose)} is outside the bounds or inside {hit!r}"
+    places: list[tuple[str, Sequence[float]]]
+    places = [(f"robot.starts[{j}]", pose) for j, pose in enumerate(rb.starts)]
     for j, task in enumerate(rb.tasks):
-        for key, p in (("start", task.start[:2]), ("goal", task.goal)):
-            hit = blocked(p, rb.radius)
-            if outside(p) or hit:
-                return f"robot.tasks[{j}].{key}: {list(p)} is outside the bounds or inside {hit!r}"
-    for j, p in enumerate(rb.patrol):
-        hit = blocked(p, rb.radius)
-        if outside(p) or hit:
-            return f"robot.patrol[{j}]: {list(p)} is outside the bounds or inside {hit!r}"
+        places += [(f"robot.tasks[{j}].start", task.start), (f"robot.tasks[{j}].goal", task.goal)]
+    places += [(f"robot.patrol[{j}]", p) for j, p in enumerate(rb.patrol)]
+    for where, place in places:
+        problem = misplaced(where, place, rb.radius)
+        if problem:
+            return problem
     closed_patrol = list(rb.patrol) + list(rb.patrol[:1])
     for j, (a, b) in enumerate(pairwise(closed_patrol)):
         leg, where = LineString([a, b]), f"robot.patrol[{j}]: the leg {list(a)} -> {list(b)}"
