@@ -132,9 +132,11 @@ impl DenseIndex {
     /// growing map rebuilds it rarely; None if that is too large.
     fn covering(keys: &[(i64, i64)], bounds: (i64, i64, i64, i64)) -> Option<Self> {
         let (r0, c0, r1, c1) = bounds;
-        let (h, w) = (r1 - r0 + 1, c1 - c0 + 1);
-        let (row0, col0) = (r0 - h / 2, c0 - w / 2);
-        let (rows, cols) = (2 * h, 2 * w);
+        // checked: keys of far-off positions (a corrupt coordinate) must not wrap around
+        let h = r1.checked_sub(r0)?.checked_add(1)?;
+        let w = c1.checked_sub(c0)?.checked_add(1)?;
+        let (row0, col0) = (r0.checked_sub(h / 2)?, c0.checked_sub(w / 2)?);
+        let (rows, cols) = (h.checked_mul(2)?, w.checked_mul(2)?);
         let limit = DENSE_MAX.min(DENSE_PER_CELL * (keys.len() as i64 + 1024));
         if rows.checked_mul(cols).is_none_or(|area| area > limit) {
             return None;
@@ -720,6 +722,25 @@ mod tests {
         assert!(store.take_counts().is_empty());
         store.mark_all_dirty();
         assert_eq!(store.take_dirty(|_| {}).cells.len(), 2);
+    }
+
+    #[test]
+    fn keys_at_the_ends_of_i64_do_not_overflow_the_dense_index() {
+        // a corrupt coordinate saturates its key: the bounding box's size overflows i64
+        let mut store = CellStore::new(4, KeyKind::Priority);
+        for (i, &c) in [i64::MIN, 0, i64::MAX].iter().enumerate() {
+            store.ingest(&Chunk {
+                rows: &[0],
+                cols: &[c],
+                priority: &[i as u64],
+                key: None,
+                velocity: &[[1.0, 0.0]],
+                time: &[0.0],
+                slow: &[false],
+            });
+        }
+        assert_eq!(store.len(), 3);
+        assert_eq!(store.bounds(), Some((0, i64::MIN, 0, i64::MAX)));
     }
 
     #[test]

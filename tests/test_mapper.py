@@ -690,6 +690,18 @@ def test_bad_observations_are_named(bad):
     assert m.n_observations_ == 0
 
 
+@pytest.mark.parametrize("x", [1e7, 1e19, 1e300])
+def test_one_far_off_position_is_refused_by_the_map_size_naming_the_span(x):
+    """A corrupt coordinate makes a map too large to build: refused in one line that
+    points at the data, not a panic in the core or an integer overflow."""
+    obs = np.vstack((cell_obs(20, 0.0), [[x, 0.5, 1.0, 0.0]]))
+    mapper = CrowdMapper().partial_fit(obs)
+    with pytest.raises(
+        InputError, match=r"^resolution .*the observations span .* error in the data"
+    ):
+        mapper.flow_map()
+
+
 @pytest.mark.parametrize("half_life", [None, 600.0])
 def test_times_of_the_wrong_length_are_named(half_life):
     obs = cell_obs(5, 0.0)

@@ -8,6 +8,7 @@ the lower-left corner of cell (0, 0). Rows grow northwards (+y), columns eastwar
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +44,27 @@ def cell_indices(
     """
     col = np.floor((xy[:, 0] - origin[0]) / resolution + _BOUNDARY_EPS)
     row = np.floor((xy[:, 1] - origin[1]) / resolution + _BOUNDARY_EPS)
-    return row.astype(np.int64), col.astype(np.int64)
+    # clipped so that a far-off position (a corrupt coordinate) casts without overflow
+    return _to_index(row), _to_index(col)
+
+
+def _to_index(values: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Whole floats as int64, those beyond +-2^62 clipped there."""
+    return np.clip(values, -_INDEX_LIMIT, _INDEX_LIMIT).astype(np.int64)
+
+
+def _whole(value: object) -> int:
+    """`value` as an int if it is a whole number (2, np.int64(2), 2.0), else ValueError."""
+    try:
+        return operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        f = float(value)  # type: ignore[arg-type]
+        if not f.is_integer():
+            raise ValueError(value) from None
+        return int(f)
+
+
+_INDEX_LIMIT = float(2**62)
 
 
 @dataclass(frozen=True)
@@ -71,12 +92,9 @@ class Grid:
         object.__setattr__(self, "origin", (float(origin[0]), float(origin[1])))
         object.__setattr__(self, "resolution", positive(self.resolution, "resolution"))
         try:
-            rows, cols = (int(v) for v in self.shape)
-            whole = all(float(v) == n for v, n in zip(self.shape, (rows, cols), strict=True))
-        except (TypeError, ValueError):
-            whole = False
-        if not whole:  # int() would take (2.7, 3.2) for (2, 3)
-            raise InputError(f"shape: expected whole (rows, cols), got {self.shape!r}")
+            rows, cols = (_whole(v) for v in self.shape)
+        except (TypeError, ValueError):  # int() would take (2.7, 3.2) for (2, 3)
+            raise InputError(f"shape: expected whole (rows, cols), got {self.shape!r}") from None
         if rows < 1 or cols < 1:
             raise InputError(f"shape: expected (rows, cols) >= 1, got {tuple(self.shape)}")
         object.__setattr__(self, "shape", (rows, cols))

@@ -521,8 +521,9 @@ class CrowdMapper:
             return self
         res = self.resolution
         x0, y0 = self.origin if self.grid is None else self.grid.origin
-        lo = np.floor((pts.min(axis=0) - (x0, y0)) / res).astype(np.int64)
-        hi = np.floor((pts.max(axis=0) - (x0, y0)) / res).astype(np.int64)
+        limit = float(2**62)  # a far-off point casts without overflow, then is refused
+        lo = np.floor((pts.min(axis=0) - (x0, y0)) / res).clip(-limit, limit).astype(np.int64)
+        hi = np.floor((pts.max(axis=0) - (x0, y0)) / res).clip(-limit, limit).astype(np.int64)
         self._check_size((int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1)))
         rr, cc = np.meshgrid(
             np.arange(lo[1], hi[1] + 1), np.arange(lo[0], hi[0] + 1), indexing="ij"
@@ -644,9 +645,16 @@ class CrowdMapper:
         cells = shape[0] * shape[1]
         size = cells * (6 * self.max_clusters + 2) * 8  # six (K,) layers, count, coverage
         if size > MAX_MAP_BYTES:
+            span = (
+                ""
+                if self.extent is not None
+                else f" (the observations span {shape[1] * self.resolution:.3g} x "
+                f"{shape[0] * self.resolution:.3g} m; a position far from the others may be "
+                "an error in the data)"
+            )
             raise InputError(
                 f"resolution (--resolution): {self.resolution:g} m cells make a "
-                f"{shape[0]} x {shape[1]} map of {size / 1e9:.1f} GB, above the "
+                f"{shape[0]} x {shape[1]} map of {size / 1e9:.3g} GB{span}, above the "
                 f"{MAX_MAP_BYTES / 1e9:g} GB limit; use coarser cells or a smaller extent"
             )
 
@@ -655,7 +663,9 @@ class CrowdMapper:
         r0, c0, r1, c1 = _union(self._store.bounds, self._coverage_bounds)
         res = self.resolution
         x0, y0 = self.origin
-        return Grid((x0 + c0 * res, y0 + r0 * res), res, (int(r1 - r0 + 1), int(c1 - c0 + 1)))
+        shape = (int(r1 - r0 + 1), int(c1 - c0 + 1))
+        self._check_size(shape)  # before a grid of that size is made
+        return Grid((x0 + c0 * res, y0 + r0 * res), res, shape)
 
     def _layers_on(self, grid: Grid) -> _Layers:
         """The map's layers on `grid`: those kept from the last call, moved onto a larger
