@@ -150,6 +150,23 @@ def test_obsmat_bad_row_names_file_and_line(tmp_path: Path, bad_row: str, needle
     assert needle in assert_one_line_error(exc, path, 3)
 
 
+def test_ids_beyond_2_53_are_refused_not_merged(tmp_path: Path):
+    """Ids are read as numbers: 9007199254740993 would round onto 9007199254740992 and
+    ids past 2^63 would overflow, merging people; such an id is refused with its line."""
+    lines = ["0 9007199254740991 0.0 0.0", "1 9007199254740991 0.4 0.0", "0 9007199254740993 5 0"]
+    path = write(tmp_path, lines, "t.txt")
+    with pytest.raises(InputError) as exc:
+        read_fidxy(path, 2.5)
+    assert "expected one below 2^53" in assert_one_line_error(exc, path, 3)
+
+
+def test_a_byte_order_mark_is_dropped(tmp_path: Path):
+    lines = [obsmat_row(0, 1, 0.0, 1.0), obsmat_row(10, 1, 0.5, 1.0)]
+    plain, marked = write(tmp_path, lines, "plain.txt"), tmp_path / "bom.txt"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    np.testing.assert_array_equal(read_tracks(marked).xy, read_tracks(plain).xy)
+
+
 def test_fidxy_bad_column_count_names_file_and_line(tmp_path: Path):
     path = write(tmp_path, ["0 1 0.0 0.0", "1 1 0.4 0.0", "2 1 0.8"], "t.txt")
     with pytest.raises(InputError) as exc:

@@ -92,6 +92,8 @@ def test_a_map_from_a_thor_file(tmp_path: Path):
             r"magni.csv:7: time 0.005 s after 0.01 s; expected increasing",
         ),
         ([], r"magni.csv: no data rows after the header"),
+        (["0,0.0,inf,2,3,1,2,3,4,5,6,7,8,9"], r"magni.csv:5: expected finite numbers"),
+        (["0,0.00,,,,,,,,,,9,9,9"], r"magni.csv: no helmet is ever seen"),
     ],
 )
 def test_bad_rows_name_the_line(tmp_path: Path, rows, message):
@@ -112,6 +114,15 @@ def test_bad_files_are_one_line(tmp_path: Path):
         InputError, match=r"no Helmet\* bodies \(people\); the file has: DARKO_Robot"
     ):
         read_thor(robot)
+    half = tmp_path / "half.csv"
+    half.write_text("Frame,Time,Helmet_1 Centroid_X,Helmet_1 Centroid_Y\n0,0,1000,2000\n")
+    with pytest.raises(InputError, match=r"half.csv: Helmet_1: its centroid lacks some of X"):
+        read_thor(half)
+    twice = tmp_path / "twice.csv"
+    columns = "Frame,Time,Helmet_1 Centroid_X,Helmet_1 Centroid_Y,Helmet_1 Centroid_Z"
+    twice.write_text(f"{columns},Helmet_1 Centroid_X\n0,0,1000,2000,1700,0\n")
+    with pytest.raises(InputError, match=r"twice.csv:1: column 'Helmet_1 Centroid_X' appears"):
+        read_thor(twice)
     res = crowdmap(
         "map", other, "--format", "thor", "--frame-rate", "100", "--out", tmp_path / "m.npz"
     )

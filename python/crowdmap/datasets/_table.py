@@ -12,6 +12,9 @@ from crowdmap.tracks import Tracks
 
 # A pedestrian's median walking speed above this means the units or frame rate are wrong.
 MAX_MEDIAN_SPEED = 3.0  # m/s
+#: Ids are read as floats, which hold every integer below 2^53 exactly (2^53 + 1 reads as
+#: 2^53): ids from this magnitude on are refused.
+_MAX_ID = float(2**53)
 
 
 def read_table(
@@ -36,7 +39,7 @@ def read_table(
         non-numeric value, or ``path: ...`` for a file with no rows.
     """
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a leading byte-order mark is dropped
     except UnicodeDecodeError:
         raise file_error(path, None, f"expected a text file ({what})") from None
     except OSError as exc:
@@ -86,6 +89,12 @@ def tracks_from_rows(
         bad = int(np.flatnonzero(ids != np.round(ids))[0])
         raise file_error(
             path, int(lines[bad]), f"expected an integer pedestrian id, got {ids[bad]}"
+        )
+    # ids are read as floats: beyond 2^53 two ids can round to one, and beyond 2^63 cast
+    if np.any(np.abs(ids) >= _MAX_ID):
+        bad = int(np.flatnonzero(np.abs(ids) >= _MAX_ID)[0])
+        raise file_error(
+            path, int(lines[bad]), f"pedestrian id {ids[bad]:.17g}: expected one below 2^53"
         )
     pid = ids.astype(np.int64)
     order = np.lexsort((np.arange(pid.size), pid))  # by id, then file order

@@ -74,7 +74,13 @@ def read_thor(path: str | PathLike[str]) -> Tracks:
         raise file_error(p, None, "no header row starting with Frame (expected a THÖR CSV)")
     delimiter = "\t" if "\t" in lines[at] else ","
     header = [h.strip() for h in lines[at].split(delimiter)]
+    twice = next((h for k, h in enumerate(header) if h in header[:k]), None)
+    if twice is not None:
+        raise file_error(p, at + 1, f"column {twice!r} appears twice in the header")
     values, numbers = _rows(p, lines, at, delimiter, len(header))
+    if np.any(np.isinf(values)):
+        row = int(np.flatnonzero(np.any(np.isinf(values), axis=1))[0])
+        raise file_error(p, int(numbers[row]), "expected finite numbers or empty fields, got inf")
     columns = {name: k for k, name in enumerate(header)}
     xyz = _people(p, header, values)
     frame = values[:, columns["Frame"]]
@@ -92,6 +98,8 @@ def read_thor(path: str | PathLike[str]) -> Tracks:
             int(numbers[row]),
             f"time {time[row]:g} s after {time[row - 1]:g} s; expected increasing",
         )
+    if not np.any(np.all(np.isfinite(xyz), axis=2)):
+        raise file_error(p, None, "no helmet is ever seen (every position empty, NaN or 0)")
     ids, times, xy, rows = [], [], [], []
     for person in range(xyz.shape[0]):
         seen = np.all(np.isfinite(xyz[person]), axis=1)
@@ -160,6 +168,8 @@ def _people(p: Path, header: list[str], values: NDArray[np.float64]) -> NDArray[
         if set(centroids.get(body, {})) == {"X", "Y", "Z"}:
             out[i] = values[:, [centroids[body][a] for a in "XYZ"]]
             continue
+        if not markers.get(body):
+            raise file_error(p, None, f"{body}: its centroid lacks some of X, Y, Z, and no marker")
         stack = []
         for marker, axes in markers.get(body, {}).items():
             if set(axes) != {"X", "Y", "Z"}:
