@@ -166,6 +166,7 @@ def test_cliff_reader_repairs_rounding_and_refuses_nonsense(tmp_path: Path) -> N
         (["0,0,1,0,0.1,0.01,0.02,0.1,1,5"], r"map\.csv:1: expected a symmetric covariance"),
         (["0,0,1,0,-0.1,0,0,0.1,1,5"], r"map\.csv:1: expected a symmetric covariance"),
         (["0,0,1,0,0.1,0,0,0.1,-1,5"], r"map\.csv:1: expected a weight >= 0"),
+        (["0,0,-3,0,0.1,0,0,0.1,1,5"], r"map\.csv:1: expected a mean speed >= 0 m/s"),
         (["0,0,1,0,0.1,0,0,0.1,1"], r"map\.csv:1: expected 10 columns"),
     ):
         with pytest.raises(InputError, match=message):
@@ -208,6 +209,18 @@ def test_held_out_nll_and_the_grid_origin() -> None:
     assert good.nll < bad.nll - 3 and good.nll == pytest.approx(good.nll_mapped, abs=0.5)
     with pytest.raises(InputError, match="origin: give either an extent or an origin"):
         CrowdMapper(extent=(0, 0, 5, 5), origin=(0.5, 0.5))
+
+
+def test_a_map_without_modes_to_write_as_cliff_leaves_no_output(tmp_path: Path) -> None:
+    """With --cliff, the map's other outputs are not written when the CLiFF-map cannot
+    be (every movement slower than --min-speed leaves no mode)."""
+    out = tmp_path / "out"
+    res = crowdmap(
+        "map", "--min-speed", "50", "--out", out / "m.npz", "--cliff", out / "m.csv",
+        "--plot", out / "m.png",
+    )  # fmt: skip
+    assert res.returncode == 2 and "no cell has a mode with a speed" in res.stderr
+    assert not out.exists()
 
 
 def test_the_cli_writes_a_cliff_map_and_scores_one_with_its_own_density(

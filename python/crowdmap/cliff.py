@@ -102,8 +102,8 @@ class CliffMap:
         InputError
             ``path:line: ...`` for a row without 10 finite numbers, a cell centre off the
             grid of `resolution` m cells through the first row's centre, a covariance that
-            is not symmetric or has a negative variance, a negative weight, or a cell whose
-            weights sum to 0. Weights that do not sum to 1 in a cell are rescaled.
+            is not symmetric or has a negative variance, a negative weight or mean speed,
+            or a cell whose weights sum to 0. Weights that do not sum to 1 in a cell are rescaled.
         """
         p = Path(path)
         if not (np.isfinite(resolution) and resolution > 0):
@@ -143,6 +143,11 @@ class CliffMap:
         if np.any(values[:, 8] < 0):
             i = int(np.flatnonzero(values[:, 8] < 0)[0])
             raise file_error(p, int(lines[i]), f"expected a weight >= 0, got {values[i, 8]:g}")
+        if np.any(values[:, 2] < 0):
+            i = int(np.flatnonzero(values[:, 2] < 0)[0])
+            raise file_error(
+                p, int(lines[i]), f"expected a mean speed >= 0 m/s, got {values[i, 2]:g}"
+            )
         out = cls(
             values[:, :2],
             values[:, 2:4],
@@ -295,6 +300,17 @@ class CliffMap:
         )
 
 
+def cliff_components(flow_map: FlowMap) -> tuple[NDArray[np.int64], ...]:
+    """(rows, cols, slots) of the modes `write_cliff` writes: those with a direction and a
+    speed. Raises `InputError` if there is none, so a caller can check before it writes
+    anything else."""
+    present = ~np.isnan(flow_map.mode_angle) & np.isfinite(flow_map.mode_speed)
+    r, c, k = np.nonzero(present)
+    if r.size == 0:
+        raise InputError("flow map: no cell has a mode with a speed to write as a CLiFF-map")
+    return r, c, k
+
+
 def write_cliff(flow_map: FlowMap, path: str | PathLike[str]) -> Path:
     """Write a crowdmap map as a CLiFF-map CSV (see the module docstring); cells without
     modes are left out. The file is written to a temporary name and renamed, so a failure
@@ -302,10 +318,7 @@ def write_cliff(flow_map: FlowMap, path: str | PathLike[str]) -> Path:
     out = Path(path)
     if out.is_dir():
         raise InputError(f"{out}: is a folder (expected a CLiFF-map CSV file to write)")
-    present = ~np.isnan(flow_map.mode_angle) & np.isfinite(flow_map.mode_speed)
-    r, c, k = np.nonzero(present)
-    if r.size == 0:
-        raise InputError("flow map: no cell has a mode with a speed to write")
+    r, c, k = cliff_components(flow_map)
     centres = flow_map.grid.cell_centers()[r, c]
     kappa = np.nan_to_num(_filled(flow_map.mode_kappa)[r, c, k], nan=1.0)
     sd = np.nan_to_num(_filled(flow_map.mode_speed_std)[r, c, k], nan=0.1)

@@ -26,7 +26,7 @@ from crowdmap.cli._common import (
     parse_pose,
     strict_json,
 )
-from crowdmap.cliff import CliffMap, write_cliff
+from crowdmap.cliff import CliffMap, cliff_components, write_cliff
 from crowdmap.datasets import FORMATS, read_tracks
 from crowdmap.datasets.synthetic import two_lane_corridor
 from crowdmap.errors import InputError
@@ -299,6 +299,8 @@ def map_command(
             "recording's first frame)"
         )
     flow_map = mapper.flow_map()
+    if cliff_out is not None:
+        cliff_components(flow_map)  # the one way writing it can fail: before any output
     written = flow_map.save(out)
     n_modes = flow_map.n_modes
     typer.echo(
