@@ -171,6 +171,9 @@ def test_cliff_reader_repairs_rounding_and_refuses_nonsense(tmp_path: Path) -> N
     ):
         with pytest.raises(InputError, match=message):
             CliffMap.read(_cliff(tmp_path, rows))
+    far = CliffMap.read(_cliff(tmp_path, ["0,0,1,0,0.1,0,0,0.1,1,5", "1e12,0,1,0,0.1,0,0,0.1,1,5"]))
+    with pytest.raises(InputError, match=r"CLiFF-map: its centres span 1e\+12 x 1 m"):
+        far.to_flow_map()  # not a 1.4 PB allocation
 
 
 def test_a_crowdmap_map_written_as_cliff_reads_back_with_its_modes(tmp_path: Path) -> None:

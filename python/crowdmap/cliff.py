@@ -40,6 +40,7 @@ from crowdmap._validation import as_array
 from crowdmap.datasets._table import read_table
 from crowdmap.errors import InputError, file_error
 from crowdmap.flowmap import (
+    MAX_MAP_BYTES,
     SPEED_STD_MIN,
     FlowMap,
     _filled,
@@ -265,7 +266,16 @@ class CliffMap:
         lo, hi = keys.min(axis=0), keys.max(axis=0)
         x0, y0 = self._offset + (lo - 0.5) * res
         origin = (float(x0), float(y0))
-        grid = Grid(origin, res, (int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1)))
+        rows_cols = (int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1))
+        n_cells = rows_cols[0] * rows_cols[1]
+        if n_cells * 8 * 8 > MAX_MAP_BYTES:  # 8 layers of at least one slot each
+            raise InputError(
+                f"CLiFF-map: its centres span {rows_cols[1] * res:.3g} x "
+                f"{rows_cols[0] * res:.3g} m, a grid of {n_cells:.3g} cells, above the "
+                f"{MAX_MAP_BYTES / 1e9:g} GB limit of a map (a centre far from the others "
+                "may be an error in the file)"
+            )
+        grid = Grid(origin, res, rows_cols)
         rows, cols, _ = grid.cell_of(self.center)
         cells, slot = np.unique(np.column_stack((rows, cols)), axis=0, return_inverse=True)
         slot = slot.ravel()

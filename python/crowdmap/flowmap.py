@@ -79,6 +79,9 @@ SPEED_STD_MIN = 0.05
 #: Map-wide speed distribution of a map without any mode (mean, std), m/s: a typical
 #: walking speed.
 FALLBACK_SPEED = (1.2, 0.5)
+#: Largest map crowdmap builds (`CrowdMapper.flow_map`, `CliffMap.to_flow_map`), bytes of
+#: its arrays: bounds the memory.
+MAX_MAP_BYTES = 2e9
 #: How far above 1 a cell's mode weights may sum (rounding in files written elsewhere).
 _WEIGHT_SUM_TOL = 1e-6
 

@@ -48,6 +48,7 @@ from crowdmap.errors import InputError
 from crowdmap.flowmap import (
     DEFAULT_KAPPA,
     DEFAULT_SPEED_STD,
+    MAX_MAP_BYTES,
     SPEED_STD_MIN,
     FlowMap,
     kappa_from_resultant,
@@ -64,8 +65,6 @@ Q_FOLDS = 5
 DIRECTIONS = ("continuous", "8")
 #: How `CrowdMapper` places a mode's direction (``mode_direction``).
 MODE_DIRECTIONS = ("mean", "median")
-#: Largest map `CrowdMapper.flow_map` builds, bytes of its arrays (bounds the memory).
-MAX_MAP_BYTES = 2e9
 
 _F64 = NDArray[np.float64]
 
