@@ -58,8 +58,10 @@ def read_thor(path: str | PathLike[str]) -> Tracks:
     ------
     InputError
         ``path:line: ...`` for a row with another field count than the header, a value
-        that is not a number, time that goes back; ``path: ...`` for a file without the
-        ``Frame`` header row or without helmets (naming the bodies it has).
+        that is not a number or is infinite, time that goes back, a column named twice
+        in the header; ``path: ...`` for a file without the ``Frame`` header row, without
+        helmets (naming the bodies it has), with a helmet whose centroid lacks an axis
+        and which has no markers, or whose helmets are never seen.
     """
     p = Path(path)
     try:
