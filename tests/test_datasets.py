@@ -140,6 +140,7 @@ def test_fidxy_small_file_gives_times_for_frame_rate(tmp_path: Path):
         ("10 1 0.5 0.0 nan 0.0 0.0 0.0", "finite"),
         ("10 1 inf 0.0 1.0 0.0 0.0 0.0", "finite"),
         ("10 1 0.5 0.0 -inf 0.0 0.0 0.0", "finite"),
+        ("10 1 0.5 0.0 1_0 0.0 0.0 0.0", "numbers"),  # float() would read 10
     ],
 )
 def test_obsmat_bad_row_names_file_and_line(tmp_path: Path, bad_row: str, needle: str):

@@ -57,6 +57,13 @@ def test_builtin_scenes_have_the_paper_sizes_and_densities():
         assert scene.obstacles, "a lidar needs landmarks"
 
 
+def test_a_key_given_twice_is_refused_with_its_line():
+    """PyYAML keeps the last of two equal keys; a scene file refuses the second."""
+    text = MINIMAL.replace("name: tiny\n", "name: tiny\nname: other\n")
+    with pytest.raises(InputError, match=r"^bad.yaml:3: key 'name' appears twice$"):
+        parse_scene(text, "bad.yaml")
+
+
 def test_minimal_scene_parses():
     scene = parse_scene(MINIMAL, "tiny.yaml")
     assert scene.n_pedestrians == 10 + 10

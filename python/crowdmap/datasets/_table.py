@@ -57,6 +57,8 @@ def read_table(
                 path, number, f"expected {expected} columns ({what}), got {len(fields)}"
             )
         try:
+            if any("_" in f for f in fields):  # Python's float() reads "1_0" as 10
+                raise ValueError
             values = [float(f) for f in fields]
         except ValueError:
             raise file_error(

@@ -328,10 +328,33 @@ def load_scene(name_or_path: str | PathLike[str]) -> Scene:
     return parse_scene(text, str(path))
 
 
+class _DuplicateKey(yaml.YAMLError):
+    """A mapping of a scene file repeats `key`, on 1-based `line`."""
+
+    def __init__(self, key: object, line: int) -> None:
+        super().__init__(f"key {key!r} appears twice")
+        self.key, self.line = key, line
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a mapping that repeats a key (it keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise _DuplicateKey(key, key_node.start_mark.line + 1)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def parse_scene(text: str, source: str) -> Scene:
     """Parse and validate scene YAML `text`; `source` names it in error messages."""
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader: no arbitrary objects
+    except _DuplicateKey as exc:
+        raise InputError(f"{source}:{exc.line}: key {exc.key!r} appears twice") from None
     except yaml.YAMLError as exc:
         raise InputError(f"{source}: not valid YAML ({exc})".replace("\n", " ")) from None
     if not isinstance(raw, dict):
