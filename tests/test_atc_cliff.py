@@ -323,6 +323,21 @@ def test_evaluate_map_warns_when_the_map_misses_the_data(tmp_path: Path) -> None
     assert res.returncode == 0 and "only 35.7 % of the 14 movements start in" in res.stderr
 
 
+def test_evaluate_map_warns_of_movements_no_pedestrian_makes(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    near = np.column_stack((rng.uniform(0, 3, (100, 2)), np.ones(100), np.zeros(100)))
+    CrowdMapper(seed=0).partial_fit(near).flow_map().save(tmp_path / "m.npz")
+    atc = ("--format", "atc")
+    walk = [f"{t},1,{0.2 + 0.25 * t},1,1,0" for t in range(12)]
+    res = crowdmap("evaluate-map", tmp_path / "m.npz", _atc_rows(tmp_path / "w.csv", walk), *atc)
+    assert res.returncode == 0 and "faster than" not in res.stderr
+    # the same walker, with one position 40 m off (a tracking error): two 40 m/s movements
+    jump = [*walk[:2], "2,1,41.2,1,1,0", *walk[3:]]
+    res = crowdmap("evaluate-map", tmp_path / "m.npz", _atc_rows(tmp_path / "j.csv", jump), *atc)
+    assert res.returncode == 0
+    assert "2 movements are faster than 12 m/s (the fastest 40.8 m/s)" in res.stderr
+
+
 def test_a_map_on_crowdmaps_own_grid_round_trips_cell_by_cell(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     xy = rng.uniform(0, 4, (400, 2))  # east in x < 2, west beyond: cells 0.5 m off integers

@@ -52,6 +52,8 @@ BAD = [
     (RobotControl, "max_acceleration", -1.0, "greater than 0"),
     (RobotControl, "effective_center", 1, "valid boolean"),
     (OdometryNoise, "k_left", "much", "valid number"),
+    (FilterConfig, "n_particles", True, "expected a number, not a true/false flag"),
+    (NavigationConfig, "lookahead", False, "expected a number, not a true/false flag"),
 ]
 
 

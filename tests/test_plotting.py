@@ -45,6 +45,20 @@ def test_warp_to_world_places_pixels_by_the_homography():
     assert list(zip(rows, cols, strict=True)) == [(2, 15)]
 
 
+@pytest.mark.parametrize(
+    ("extent", "pixels", "image", "says"),
+    [
+        ((0.0, 0.0, 0.0, 1.0), 20, np.zeros((4, 4)), "extent: expected finite"),
+        ((0.0, 0.0, 2.0, np.nan), 20, np.zeros((4, 4)), "extent: expected finite"),
+        ((0.0, 0.0, 2.0, 1.0), 0, np.zeros((4, 4)), "pixels: expected an integer >= 1"),
+        ((0.0, 0.0, 2.0, 1.0), 20, np.zeros(4), r"image: expected shape \(H, W\)"),
+    ],
+)
+def test_warp_to_world_refuses_an_empty_extent_or_raster(extent, pixels, image, says):
+    with pytest.raises(InputError, match=says):
+        warp_to_world(image, np.eye(3), extent, pixels=pixels)
+
+
 def test_background_needs_a_homography(corridor_map):
     with pytest.raises(InputError, match="both"):
         plot_flow_map(corridor_map, background=np.zeros((4, 4)))

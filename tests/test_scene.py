@@ -129,6 +129,20 @@ def test_a_scene_file_by_path(tmp_path):
         (lambda r: r["robot"]["tasks"][0].update(goal=[30, 5]), "robot.tasks[0].goal"),
         (lambda r: r["pedestrians"][0].update(count=3000), "lower the density"),
         (lambda r: r["pedestrians"][0].update(behavior="boids"), "pedestrians[0].behavior"),
+        (  # YAML's true (or yes, on) is not one person, nor a quoted "2" two metres
+            lambda r: r["pedestrians"][0].update(count=True),
+            "pedestrians[0].count: Input should be a valid integer",
+        ),
+        (lambda r: r["pedestrians"][0].update(count=2.0), "pedestrians[0].count: Input should be"),
+        (
+            lambda r: r["pedestrians"][0]["route"].update(width="2"),
+            "pedestrians[0].route.width: Input should be a valid number",
+        ),
+        (lambda r: r["robot"].update(radius=True), "robot.radius: Input should be a valid number"),
+        (
+            lambda r: r["pedestrians"][1]["route"].update(paired=1),
+            "pedestrians[1].route.paired: Input should be a valid boolean",
+        ),
         (lambda r: r.update(bounds=[0, 0, -1, 10]), "bounds: expected"),
         (  # a misspelt field: the unknown name first, the missing one beside it
             lambda r: r.update(robots=r.pop("robot")),

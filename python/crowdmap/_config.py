@@ -14,32 +14,42 @@ from collections.abc import Callable
 from typing import Annotated, Any, TypeVar, cast, dataclass_transform
 
 import pydantic.dataclasses
-from pydantic import ConfigDict, Field, Strict, ValidationError
+from pydantic import BeforeValidator, ConfigDict, Field, Strict, ValidationError
 
 from crowdmap.errors import InputError
 
 T = TypeVar("T")
 
+
+def _not_bool(value: object) -> object:
+    """Refuse True/False where a number belongs (pydantic's lax mode reads them as 1 and 0)."""
+    if isinstance(value, bool):
+        raise ValueError("expected a number, not a true/false flag")
+    return value
+
+
+_NUMBER = BeforeValidator(_not_bool)
+
 #: A finite number > 0 (a duration in s, a distance in m, a rate).
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False), _NUMBER]
 #: A number > 0 that may be infinite (inf turns a limit or a check off).
-PositiveOrInf = Annotated[float, Field(gt=0)]
+PositiveOrInf = Annotated[float, Field(gt=0), _NUMBER]
 #: A finite number >= 0.
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False), _NUMBER]
 #: A number >= 0 that may be infinite.
-NonNegativeOrInf = Annotated[float, Field(ge=0)]
+NonNegativeOrInf = Annotated[float, Field(ge=0), _NUMBER]
 #: A finite share in [0, 1] (a probability, a fraction).
-Share = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+Share = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False), _NUMBER]
 #: A finite share in (0, 1].
-PositiveShare = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+PositiveShare = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False), _NUMBER]
 #: A finite number.
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False), _NUMBER]
 #: True or False, nothing that converts to them ("yes", 1).
 Flag = Annotated[bool, Strict()]
 #: An integer >= 1.
-Count = Annotated[int, Field(ge=1)]
+Count = Annotated[int, Field(ge=1), _NUMBER]
 #: An integer >= 0.
-NonNegativeCount = Annotated[int, Field(ge=0)]
+NonNegativeCount = Annotated[int, Field(ge=0), _NUMBER]
 
 _CONFIG = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
 
@@ -52,7 +62,8 @@ def _input_error(name: str, error: ValidationError) -> InputError:
     if isinstance(raised, InputError):
         return raised
     where = ".".join(str(p) for p in first["loc"]) or "arguments"
-    return InputError(f"{name}.{where}: {first['msg'].lower()}, got {first.get('input')!r}")
+    msg = first["msg"].lower().removeprefix("value error, ")
+    return InputError(f"{name}.{where}: {msg}, got {first.get('input')!r}")
 
 
 @dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, Field))

@@ -96,7 +96,13 @@ def warp_to_world(
     h = as_array(homography, "homography")
     if h.shape != (3, 3):
         raise InputError(f"homography: expected shape (3, 3), got {h.shape}")
-    x0, y0, x1, y1 = extent
+    x0, y0, x1, y1 = (float(v) for v in extent)
+    if not (np.isfinite([x0, y0, x1, y1]).all() and x1 > x0 and y1 > y0):
+        raise InputError(f"extent: expected finite (x_min, y_min, x_max, y_max), got {extent}")
+    if isinstance(pixels, bool) or not isinstance(pixels, int) or pixels < 1:
+        raise InputError(f"pixels: expected an integer >= 1, got {pixels!r}")
+    if img.ndim not in (2, 3):
+        raise InputError(f"image: expected shape (H, W) or (H, W, C), got {img.shape}")
     scale = max(x1 - x0, y1 - y0) / pixels
     xs = np.arange(x0, x1, scale) + scale / 2
     ys = np.arange(y0, y1, scale) + scale / 2

@@ -39,6 +39,9 @@ from crowdmap.tracks import Tracks
 if TYPE_CHECKING:
     from crowdmap.experiments.replay import ReplayResult
 
+#: m/s: faster than a sprinter (about 12 m/s at the top), so no pedestrian's movement
+SPRINT_SPEED = 12.0
+
 # Choices as enums, which is how typer shows and checks them; values come from the library,
 # so the members are no literals (hence the ignores: mypy's Enum() wants them written out)
 # and the defaults below take members by name.
@@ -447,6 +450,17 @@ def evaluate_map_command(
         typer.echo(
             f"crowdmap: warning: {share} of the {score.n_observations} movements start in a "
             "mapped cell: does the map cover the data (same place, frame and units)?",
+            err=True,
+        )
+    fast = obs[:, 2] / dt > SPRINT_SPEED
+    if fast.any():
+        # a tracking error (an identity swap, a jump) or data in other units: such a
+        # movement's density is near zero under any map, so it alone can decide the NLL
+        typer.echo(
+            f"crowdmap: warning: {np.count_nonzero(fast)} movements are faster than "
+            f"{SPRINT_SPEED:g} m/s (the fastest {np.max(obs[:, 2]) / dt:.3g} m/s), no "
+            "pedestrian's pace: tracking errors, or positions in other units? One alone can "
+            "decide the mean NLL",
             err=True,
         )
     if as_json:

@@ -59,6 +59,7 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    Strict,
     Tag,
     ValidationError,
     model_validator,
@@ -71,9 +72,14 @@ from crowdmap.errors import InputError
 #: Largest share of the free area the crowd's discs may cover (beyond it nobody can walk).
 MAX_OCCUPANCY = 0.25
 
-XY = tuple[float, float]
-Pose = tuple[float, float, float]
-Positive = Annotated[float, Field(gt=0)]
+# Numbers are strict: YAML's true/false (and yes/no, on/off) or a quoted "2" where a
+# number belongs is a mistake in the file, not 1, 0 or 2 (pydantic's lax mode converts them)
+Number = Annotated[float, Strict()]
+Integer = Annotated[int, Strict()]
+XY = tuple[Number, Number]
+Pose = tuple[Number, Number, Number]
+Positive = Annotated[float, Strict(), Field(gt=0)]
+NonNegative = Annotated[float, Strict(), Field(ge=0)]
 
 
 class _Model(BaseModel):
@@ -134,17 +140,17 @@ def _route_kind(value: Any) -> str:
 
 class LoopRoute(_Model):
     loop: list[XY] = Field(min_length=2)
-    width: float = Field(default=1.0, ge=0)
-    keep_right: float = 0.0
+    width: NonNegative = 1.0
+    keep_right: Number = 0.0
 
 
 class FlowRoute(_Model):
     sources: list[Region] = Field(min_length=1)
     sinks: list[Region] = Field(min_length=1)
     via: list[XY] = []
-    paired: bool = False
-    width: float = Field(default=1.0, ge=0)
-    keep_right: float = 0.0
+    paired: Annotated[bool, Strict()] = False
+    width: NonNegative = 1.0
+    keep_right: Number = 0.0
 
     @model_validator(mode="after")
     def _pairs(self) -> FlowRoute:
@@ -161,7 +167,7 @@ class FlowRoute(_Model):
 
 class Speed(_Model):
     mean: Positive = 1.3
-    std: float = Field(default=0.2, ge=0)
+    std: NonNegative = 0.2
     min: Positive = 0.5
     max: Positive = 1.8
 
@@ -174,7 +180,7 @@ class Speed(_Model):
 
 class PedestrianGroup(_Model):
     name: str
-    count: int | None = Field(default=None, ge=1)
+    count: Annotated[Integer, Field(ge=1)] | None = None
     density: Positive | None = None
     radius: Positive = 0.25
     speed: Speed = Speed()
@@ -211,7 +217,7 @@ class Scene(_Model):
 
     name: str
     description: str = ""
-    bounds: tuple[float, float, float, float]
+    bounds: tuple[Number, Number, Number, Number]
     walls: list[Annotated[list[XY], Field(min_length=2)]] = []
     obstacles: list[ObstacleSpec] = []
     pedestrians: list[PedestrianGroup] = Field(min_length=1)

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crowdmap._config import settings
+from crowdmap._config import NonNegative, settings
 from crowdmap._validation import as_array, positive
 from crowdmap.errors import InputError
 from crowdmap.geometry import world_to_robot
@@ -345,7 +345,7 @@ def _std_fraction(value: float, name: str) -> float:
 
 @settings
 class OdometryNoise:
-    """Error magnitudes of `WheelOdometry` (plain floats, JSON-serialisable).
+    """Error magnitudes of `WheelOdometry` (finite floats >= 0, JSON-serialisable).
 
     Attributes
     ----------
@@ -380,18 +380,16 @@ class OdometryNoise:
     `WheelOdometry` for the references.
     """
 
-    scale_std: float = 0.005
-    diameter_ratio_std: float = 0.0002
-    wheel_base_std: float = 0.005
-    k_left: float = 1.5e-6
-    k_right: float = 1.5e-6
+    scale_std: NonNegative = 0.005
+    diameter_ratio_std: NonNegative = 0.0002
+    wheel_base_std: NonNegative = 0.005
+    k_left: NonNegative = 1.5e-6
+    k_right: NonNegative = 1.5e-6
 
     def __post_init__(self) -> None:
-        _std_fraction(self.scale_std, "scale_std")
-        _std_fraction(self.diameter_ratio_std, "diameter_ratio_std")
-        _std_fraction(self.wheel_base_std, "wheel_base_std")
-        _non_negative(self.k_left, "k_left")
-        _non_negative(self.k_right, "k_right")
+        _std_fraction(self.scale_std, "OdometryNoise.scale_std")
+        _std_fraction(self.diameter_ratio_std, "OdometryNoise.diameter_ratio_std")
+        _std_fraction(self.wheel_base_std, "OdometryNoise.wheel_base_std")
 
     def scaled(self, factor: float) -> OdometryNoise:
         """Every error standard deviation times `factor` (the random variances ``k``
