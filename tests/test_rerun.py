@@ -11,9 +11,20 @@ import pytest
 pytest.importorskip("rerun")
 
 from _cli import crowdmap
-from crowdmap import CrowdMapper
+from crowdmap import CrowdMapper, FlowMap
+from crowdmap.mapper import borrow_from_neighbours
 from crowdmap.rerun_log import RerunLog, summary
 from crowdmap.sim.scene import load_scene
+
+
+def _arrows(path: Path, entity: str) -> int:
+    """Arrows logged at `entity` in the recording `path`, read back with rerun's reader."""
+    from rerun.chunk import RrdReader
+
+    chunks = [c for c in RrdReader(path).stream() if str(c.entity_path) == entity]
+    return sum(
+        len(row) for c in chunks for row in c.to_record_batch()["Arrows2D:origins"].to_pylist()
+    )
 
 
 def test_every_layer_is_on_the_timeline(tmp_path: Path):
@@ -44,6 +55,7 @@ def test_every_layer_is_on_the_timeline(tmp_path: Path):
                    "/world/robot/particles", "/world/robot/path"):  # fmt: skip
         assert rows[entity] == 4, entity  # the last two steps logged none of these
     assert rows["/world/walls"] == 1 and rows["/world/obstacles"] == 1 and rows["/world/flow"] == 1
+    assert _arrows(tmp_path / "r.rrd", "/world/flow") == np.count_nonzero(fm.n_modes)
 
 
 def test_a_recording_needs_an_rrd_name_and_summary_names_a_missing_file(tmp_path: Path):
@@ -78,6 +90,11 @@ def test_experiment_navigation_records_the_first_run_of_each_combination(tmp_pat
     assert rows["/world/runs/ground-truth/astar-shortest/robot/true"] == steps
     assert rows["/world/runs/ground-truth/astar-shortest/robot/path"] == steps
     assert rows["/world/flow"] == 1
+    # the arrows are the map the robot drove on (smoothed by default), not the stored one
+    stored = FlowMap.load(tmp_path / "nav" / "flowmap.npz")
+    driven = borrow_from_neighbours(stored)
+    assert np.count_nonzero(driven.n_modes) > np.count_nonzero(stored.n_modes)
+    assert _arrows(tmp_path / "nav.rrd", "/world/flow") == np.count_nonzero(driven.n_modes)
 
 
 @pytest.mark.slow

@@ -242,6 +242,7 @@ def navigation_command(
     from crowdmap.experiments.navigation import (
         NAV_LOCALIZERS,
         NavigationConfig,
+        navigation_map,
         run_experiment,
         save_figures,
         summarize,
@@ -289,7 +290,10 @@ def navigation_command(
             log.abort()
         raise
     if log is not None:
-        log.flow_map(flow_map)
+        # the map the robot drove on (smoothed unless --maps-as-mapped), not the stored one
+        driven = navigation_map(flow_map, config)
+        assert driven is not None  # a map in, a map out
+        log.flow_map(driven)
         log.close()
         typer.echo(f"{rerun}: rerun recording of the first run of each combination")
     records = [r.record(with_paths=True) for r in results]

@@ -198,6 +198,14 @@ def _mapping(eps: list[StoredEpisode], figures: Path) -> list[str]:
     return [*lines, ""]
 
 
+def _figure(value: float) -> str:
+    """An MSE or its standard error, m²: three decimals, or two significant digits below
+    0.01 (AMCL's errors are thousandths)."""
+    if value >= 0.01 or value <= 0 or not math.isfinite(value):
+        return f"{value:.3f}"
+    return f"{value:.{1 - math.floor(math.log10(value))}f}"
+
+
 def _localization(
     eps: list[StoredEpisode], figures: Path
 ) -> tuple[list[str], dict[str, dict[str, tuple[float, float, int]]]]:
@@ -210,8 +218,8 @@ def _localization(
     lines = [
         "## Table 1: localization",
         "",
-        "Mean squared position error over each run (m²), mean ± std over seeds; the paper's "
-        "value in brackets.",
+        "Mean squared position error over each run (m²), mean ± standard error over seeds; "
+        "the paper's value in brackets.",
         "",
         "| scene | seeds | " + " | ".join(METHODS) + " |",
         "|---|---|" + "---|" * len(METHODS),
@@ -227,7 +235,8 @@ def _localization(
             table[scene][m] = (float(mse.mean()), sd, len(mse))
             paper = PAPER_MSE.get(scene, {}).get(m)
             ref = f" [{paper:.3f}]" if paper is not None else ""
-            cells.append(f"{mse.mean():.3f} ± {sd:.3f}{ref}")
+            se = sd / math.sqrt(len(mse))
+            cells.append(f"{_figure(float(mse.mean()))} ± {_figure(se)}{ref}")
         lines.append(f"| {scene} | {len(rows)} | " + " | ".join(cells) + " |")
         ax = fig.add_subplot(1, len(scenes), i + 1)
         n = min(len(r["time"]) for r in rows)
