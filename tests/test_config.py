@@ -52,6 +52,7 @@ BAD = [
     (RobotControl, "max_acceleration", -1.0, "greater than 0"),
     (RobotControl, "effective_center", 1, "valid boolean"),
     (OdometryNoise, "k_left", "much", "valid number"),
+    (OdometryNoise, "scale_std", 0.5, "less than or equal to 0.1"),
     (FilterConfig, "n_particles", True, "expected a number, not a true/false flag"),
     (NavigationConfig, "lookahead", False, "expected a number, not a true/false flag"),
 ]

@@ -45,11 +45,12 @@ def cell_indices(
     col = np.floor((xy[:, 0] - origin[0]) / resolution + _BOUNDARY_EPS)
     row = np.floor((xy[:, 1] - origin[1]) / resolution + _BOUNDARY_EPS)
     # clipped so that a far-off position (a corrupt coordinate) casts without overflow
-    return _to_index(row), _to_index(col)
+    return to_index(row), to_index(col)
 
 
-def _to_index(values: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Whole floats as int64, those beyond +-2^62 clipped there."""
+def to_index(values: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Whole floats (cell indices, shape any) as int64, those beyond +-2^62 clipped there,
+    so that a far-off position (a corrupt coordinate) casts without overflow."""
     return np.clip(values, -_INDEX_LIMIT, _INDEX_LIMIT).astype(np.int64)
 
 

@@ -54,7 +54,7 @@ from crowdmap.flowmap import (
     kappa_from_resultant,
 )
 from crowdmap.geometry import angle_difference
-from crowdmap.grid import Grid, cell_indices
+from crowdmap.grid import Grid, cell_indices, to_index
 from crowdmap.tracks import Tracks
 
 #: Rules `CrowdMapper` accepts for ``selection`` (the elbow rules and cross-validated q).
@@ -520,9 +520,9 @@ class CrowdMapper:
             return self
         res = self.resolution
         x0, y0 = self.origin if self.grid is None else self.grid.origin
-        limit = float(2**62)  # a far-off point casts without overflow, then is refused
-        lo = np.floor((pts.min(axis=0) - (x0, y0)) / res).clip(-limit, limit).astype(np.int64)
-        hi = np.floor((pts.max(axis=0) - (x0, y0)) / res).clip(-limit, limit).astype(np.int64)
+        # a far-off point casts without overflow, then is refused by the size check
+        lo = to_index(np.floor((pts.min(axis=0) - (x0, y0)) / res))
+        hi = to_index(np.floor((pts.max(axis=0) - (x0, y0)) / res))
         self._check_size((int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1)))
         rr, cc = np.meshgrid(
             np.arange(lo[1], hi[1] + 1), np.arange(lo[0], hi[0] + 1), indexing="ij"

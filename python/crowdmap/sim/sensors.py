@@ -21,9 +21,11 @@ The simulator's lidar has its own noise model; no lidar noise lives here.
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
 
 from crowdmap._config import NonNegative, settings
 from crowdmap._validation import as_array, positive
@@ -334,13 +336,9 @@ def _blocked_by_people(
 # ---------------------------------------------------------------------------- odometry
 
 
-def _std_fraction(value: float, name: str) -> float:
-    """A relative standard deviation in [0, 0.1] (systematic errors of a few per cent at
-    most; the cap also keeps the drawn scale factors far from zero)."""
-    v = _non_negative(value, name)
-    if v > 0.1:
-        raise InputError(f"{name}: expected a relative std in [0, 0.1], got {value!r}")
-    return v
+#: A relative standard deviation in [0, 0.1] (systematic errors of a few per cent at most;
+#: the cap also keeps the drawn scale factors far from zero).
+StdFraction = Annotated[NonNegative, Field(le=0.1)]
 
 
 @settings
@@ -380,16 +378,11 @@ class OdometryNoise:
     `WheelOdometry` for the references.
     """
 
-    scale_std: NonNegative = 0.005
-    diameter_ratio_std: NonNegative = 0.0002
-    wheel_base_std: NonNegative = 0.005
+    scale_std: StdFraction = 0.005
+    diameter_ratio_std: StdFraction = 0.0002
+    wheel_base_std: StdFraction = 0.005
     k_left: NonNegative = 1.5e-6
     k_right: NonNegative = 1.5e-6
-
-    def __post_init__(self) -> None:
-        _std_fraction(self.scale_std, "OdometryNoise.scale_std")
-        _std_fraction(self.diameter_ratio_std, "OdometryNoise.diameter_ratio_std")
-        _std_fraction(self.wheel_base_std, "OdometryNoise.wheel_base_std")
 
     def scaled(self, factor: float) -> OdometryNoise:
         """Every error standard deviation times `factor` (the random variances ``k``
